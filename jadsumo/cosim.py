@@ -1,0 +1,223 @@
+"""The co-simulation clock: one loop, one owner of time.
+
+Every Δt_vt the truth model (IDM+ with gradient, :mod:`jadsumo.truth`) computes the next speed of
+every vehicle from the current state and the session imposes it; SUMO then moves the vehicles,
+inserts new ones and removes those that reached the exit. Every ΔT_m the loops are read; every
+``output.trajectory_period_s`` the recorder samples the trajectories.
+
+Time is an integer step counter k (t = k·Δt_vt), so the periodic tasks fire on exact multiples.
+
+The platoon mirror: on a single lane vehicles never overtake, so the vehicles ordered front to
+back are the insertion order, arrivals leave from the front and new vehicles join at the back.
+The loop keeps their lane positions and speeds in numpy arrays and advances positions itself
+(pos += v·Δt, exactly SUMO's Euler update of an imposed speed) instead of reading them back
+every step; at every trajectory sample it reads SUMO's own positions and speeds, records them
+and re-synchronises (the largest discrepancy is reported as ``max_sync_error_m``). A speed is
+sent to SUMO only when it changes (``setSpeed`` holds until changed), which in free flow at
+v_des is rare.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+from tqdm import tqdm
+
+from jadsumo.network import NetworkFiles, loop_chainages, loop_ids, road_geometry
+from jadsumo.recorder import Recorder
+from jadsumo.scenario import Scenario
+from jadsumo.sumo import SumoSession
+from jadsumo.truth import DriverParams, grade, step_speeds
+
+FloatArray = NDArray[np.float64]
+
+
+def driver_params(scenario: Scenario) -> DriverParams:
+    """The truth model's parameters from the scenario's ``[driver]``."""
+    d = dataclasses.asdict(scenario.driver)
+    d.pop("step_s")
+    return DriverParams(**d)
+
+
+@dataclass
+class Timings:
+    """Wall time [s] spent in each part of the loop."""
+
+    sumo_step: float = 0.0
+    model: float = 0.0
+    set_speed: float = 0.0
+    bookkeeping: float = 0.0
+    sample: float = 0.0
+
+    def as_dict(self) -> dict[str, float]:
+        return {k: round(v, 4) for k, v in dataclasses.asdict(self).items()}
+
+
+@dataclass
+class Platoon:
+    """Vehicles on the lane, front (index 0) to back, mirrored from SUMO."""
+
+    ids: list[str] = field(default_factory=list)
+    pos: FloatArray = field(default_factory=lambda: np.empty(0))  # lane position of the front
+    v: FloatArray = field(default_factory=lambda: np.empty(0))
+    gc: FloatArray = field(default_factory=lambda: np.empty(0))  # compensated gradient (eq. 6)
+    accel: FloatArray = field(default_factory=lambda: np.empty(0))  # over the last step
+    n_fresh: int = 0  # vehicles at the back not yet under external control
+
+    def drop_front(self, arrived: tuple[str, ...]) -> None:
+        k = len(arrived)
+        if self.ids[:k] != list(arrived) and set(self.ids[:k]) != set(arrived):
+            # not the front vehicles: never expected on one lane, handled anyway
+            keep = np.array([i not in set(arrived) for i in self.ids])
+            self.ids = [i for i, kp in zip(self.ids, keep, strict=True) if kp]
+            self.pos, self.v, self.gc, self.accel = (
+                a[keep] for a in (self.pos, self.v, self.gc, self.accel)
+            )
+            self.n_fresh = min(self.n_fresh, len(self.ids))
+            return
+        del self.ids[:k]
+        self.pos, self.v, self.gc, self.accel = (
+            a[k:] for a in (self.pos, self.v, self.gc, self.accel)
+        )
+        self.n_fresh = min(self.n_fresh, len(self.ids))
+
+    def append(self, ids: tuple[str, ...], pos: FloatArray, v: FloatArray, gc: FloatArray) -> None:
+        order = np.argsort(-pos, kind="stable")  # several in one step: front first
+        self.ids.extend(ids[i] for i in order)
+        self.pos = np.concatenate((self.pos, pos[order]))
+        self.v = np.concatenate((self.v, v[order]))
+        self.gc = np.concatenate((self.gc, gc[order]))
+        self.accel = np.concatenate((self.accel, np.zeros(len(ids))))
+        self.n_fresh += len(ids)
+
+
+@dataclass
+class RunStats:
+    """Counters the run reports in ``metrics.json``."""
+
+    collisions: int = 0  # vehicle-steps with a negative bumper-to-bumper gap
+    sumo_collisions: int = 0  # SUMO's own collision count (overlaps)
+    safety_clips: int = 0  # vehicle-steps where the truth model's safety clip bound
+    vehicle_steps: int = 0
+    max_sync_error_m: float = 0.0
+    speed_commands: int = 0
+
+
+def simulate(
+    scenario: Scenario,
+    files: NetworkFiles,
+    command: list[str],
+    *,
+    progress: bool = True,
+    record: bool = True,
+) -> tuple[Recorder, RunStats, Timings]:
+    """Run the co-simulation of ``scenario`` and return what it recorded.
+
+    Args:
+        scenario: the validated scenario.
+        files: the network written by :func:`jadsumo.network.build_network`.
+        command: the SUMO command (:func:`jadsumo.sumo.sumo_command`).
+        progress: show a progress bar (only on a TTY, and only after 2 s).
+        record: keep trajectories (the benchmark switches this off).
+    """
+    dt = scenario.driver.step_s
+    n_steps = round(scenario.duration_s / dt)
+    every_traj = round(scenario.output.trajectory_period_s / dt)
+    every_det = round(scenario.detectors.period_s / dt)
+    params = driver_params(scenario)
+    road = road_geometry(scenario)
+    geom = files.geometry
+    # grade as a function of lane position: both maps are linear between the shape points,
+    # so interpolating this table is exact
+    table_lane = geom.to_lane_pos(geom.shape_x)
+    table_grade = grade(geom.shape_x, road)
+    length = params.length_m
+    det_ids = loop_ids(scenario)
+    rec = Recorder(scenario, loop_chainages(scenario), det_ids, record_trajectories=record)
+    stats = RunStats()
+    tm = Timings()
+    plat = Platoon()
+    clock = time.perf_counter
+    rng_det = np.random.default_rng([scenario.seed, 1])  # detector noise stream
+
+    bar = tqdm(
+        total=n_steps,
+        unit="step",
+        disable=not progress or None,
+        delay=2.0,
+        mininterval=0.5,
+        desc=scenario.name,
+        leave=False,
+    )
+    with SumoSession(command) as sim:
+        for k in range(n_steps):
+            t0 = clock()
+            n = len(plat.ids)
+            if n:
+                gap = np.empty(n)
+                gap[0] = np.inf
+                np.subtract(plat.pos[:-1] - length, plat.pos[1:], out=gap[1:])
+                v_lead = np.empty(n)
+                v_lead[0] = np.nan
+                v_lead[1:] = plat.v[:-1]
+                g = np.interp(plat.pos, table_lane, table_grade)
+                v_new, plat.gc, plat.accel, n_clip = step_speeds(
+                    plat.v, gap, v_lead, g, plat.gc, params, dt
+                )
+                stats.safety_clips += n_clip
+                stats.collisions += int(np.count_nonzero(gap[1:] < 0.0))
+                stats.vehicle_steps += n
+                changed = v_new != plat.v
+                if plat.n_fresh:
+                    sim.take_control(plat.ids[n - plat.n_fresh :])
+                    changed[n - plat.n_fresh :] = True
+                    plat.n_fresh = 0
+                idx = np.flatnonzero(changed)
+                t1 = clock()
+                sim.set_speeds(plat.ids, idx, v_new)
+                stats.speed_commands += len(idx)
+                plat.pos += v_new * dt
+                plat.v = v_new
+                t2 = clock()
+                tm.model += t1 - t0
+                tm.set_speed += t2 - t1
+            else:
+                t2 = t0
+            sim.step()
+            t3 = clock()
+            tm.sumo_step += t3 - t2
+            t_now = (k + 1) * dt
+            arrived = sim.arrived()
+            if arrived:
+                plat.drop_front(arrived)
+                rec.arrivals(arrived, t_now)
+            departed = sim.departed()
+            if departed:
+                pos = sim.lane_positions(departed)
+                g0 = np.interp(pos, table_lane, table_grade)
+                plat.append(departed, pos, sim.speeds(departed), g0)
+                rec.departures(departed, t_now)
+            stats.sumo_collisions += sim.colliding_count()
+            t4 = clock()
+            tm.bookkeeping += t4 - t3
+            if (k + 1) % every_traj == 0 and plat.ids:
+                pos_sumo = sim.lane_positions(plat.ids)
+                v_sumo = sim.speeds(plat.ids)
+                err = float(np.max(np.abs(pos_sumo - plat.pos)))
+                stats.max_sync_error_m = max(stats.max_sync_error_m, err)
+                plat.pos = pos_sumo
+                plat.v = v_sumo
+                rec.trajectories(t_now, plat.ids, geom.to_chainage(pos_sumo), v_sumo, plat.accel)
+            if (k + 1) % every_det == 0:
+                n_veh, occ, spd = sim.loop_interval(det_ids)
+                rec.detectors(t_now, n_veh, occ, spd, rng_det)
+            tm.sample += clock() - t4
+            if (k + 1) % 100 == 0:
+                bar.update(100)
+        rec.pending = sim.pending_count()
+    bar.close()
+    return rec, stats, tm

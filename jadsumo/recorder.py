@@ -1,0 +1,129 @@
+"""The recorder: collects per-step samples in memory and turns them into tidy tables once.
+
+Tables follow the run-directory contract of DESIGN.md (edge units: veh/h, percent).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+from numpy.typing import NDArray
+
+from jadsumo.scenario import Scenario
+
+FloatArray = NDArray[np.float64]
+
+
+class Recorder:
+    """Collects what a run produces; :meth:`tables` builds the DataFrames at the end."""
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        loop_pos_m: FloatArray,
+        loop_ids: list[str],
+        record_trajectories: bool = True,
+    ) -> None:
+        self.scenario = scenario
+        self.loop_pos_m = np.asarray(loop_pos_m, dtype=float)
+        self.loop_ids = list(loop_ids)
+        self.record_trajectories = record_trajectories
+        self._traj: list[tuple[float, list[str], FloatArray, FloatArray, FloatArray]] = []
+        self._det: list[tuple[float, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]] = []
+        self.depart_s: dict[str, float] = {}
+        self.arrive_s: dict[str, float] = {}
+        self.pending = 0
+
+    # -- collection (hot path: keep cheap) -------------------------------------------------
+    def departures(self, ids: tuple[str, ...], t: float) -> None:
+        for v in ids:
+            self.depart_s[v] = t
+
+    def arrivals(self, ids: tuple[str, ...], t: float) -> None:
+        for v in ids:
+            self.arrive_s[v] = t
+
+    def trajectories(
+        self, t: float, ids: list[str], pos_m: FloatArray, v: FloatArray, a: FloatArray
+    ) -> None:
+        if self.record_trajectories:
+            self._traj.append((t, list(ids), pos_m.copy(), v.copy(), a.copy()))
+
+    def detectors(
+        self,
+        t: float,
+        n_veh: FloatArray,
+        occ_pct: FloatArray,
+        speed: FloatArray,
+        rng: np.random.Generator,
+    ) -> tuple[FloatArray, FloatArray]:
+        """Store one period of loop data; noise (scenario ``[detectors]``) is added here.
+
+        Returns the flow [veh/h] and occupancy [%] as fed to the estimator.
+        """
+        det = self.scenario.detectors
+        flow = n_veh * 3600.0 / det.period_s
+        f_noisy = flow.copy()
+        o_noisy = occ_pct.copy()
+        if det.flow_noise_sd_veh_h > 0:
+            f_noisy = np.maximum(0.0, f_noisy + rng.normal(0.0, det.flow_noise_sd_veh_h, flow.size))
+        if det.occupancy_noise_sd_pct > 0:
+            o_noisy = np.clip(
+                o_noisy + rng.normal(0.0, det.occupancy_noise_sd_pct, occ_pct.size), 0.0, 100.0
+            )
+        self._det.append((t, f_noisy, o_noisy, speed.copy(), flow, occ_pct.copy()))
+        return f_noisy, o_noisy
+
+    # -- tables --------------------------------------------------------------------------
+    def trajectory_table(self) -> pd.DataFrame:
+        """``t_s, vehicle, pos_m, speed_mps, accel_mps2, is_abv``."""
+        if not self._traj:
+            return pd.DataFrame(
+                {
+                    "t_s": pd.Series(dtype=float),
+                    "vehicle": pd.Series(dtype=str),
+                    "pos_m": pd.Series(dtype=float),
+                    "speed_mps": pd.Series(dtype=float),
+                    "accel_mps2": pd.Series(dtype=float),
+                    "is_abv": pd.Series(dtype=bool),
+                }
+            )
+        sizes = [len(ids) for _, ids, *_ in self._traj]
+        ids = [v for _, vs, *_ in self._traj for v in vs]
+        return pd.DataFrame(
+            {
+                "t_s": np.repeat([t for t, *_ in self._traj], sizes),
+                "vehicle": ids,
+                "pos_m": np.concatenate([p for _, _, p, _, _ in self._traj]),
+                "speed_mps": np.concatenate([v for _, _, _, v, _ in self._traj]),
+                "accel_mps2": np.concatenate([a for *_, a in self._traj]),
+                "is_abv": np.zeros(len(ids), dtype=bool),
+            }
+        )
+
+    def detector_table(self) -> pd.DataFrame:
+        """``t_s`` (end of period), ``detector, pos_m, flow_veh_h, occupancy_pct, speed_mps``
+        as fed to the estimator, plus the noise-free ``flow_raw_veh_h, occupancy_raw_pct``."""
+        m = len(self.loop_ids)
+        rows = len(self._det)
+        return pd.DataFrame(
+            {
+                "t_s": np.repeat([r[0] for r in self._det], m),
+                "detector": self.loop_ids * rows,
+                "pos_m": np.tile(self.loop_pos_m, rows),
+                "flow_veh_h": np.concatenate([r[1] for r in self._det]) if rows else [],
+                "occupancy_pct": np.concatenate([r[2] for r in self._det]) if rows else [],
+                "speed_mps": np.concatenate([r[3] for r in self._det]) if rows else [],
+                "flow_raw_veh_h": np.concatenate([r[4] for r in self._det]) if rows else [],
+                "occupancy_raw_pct": np.concatenate([r[5] for r in self._det]) if rows else [],
+            }
+        )
+
+    def travel_times(self) -> pd.DataFrame:
+        """One row per inserted vehicle: ``vehicle, depart_s, arrive_s, travel_time_s``."""
+        ids = list(self.depart_s)
+        dep = np.array([self.depart_s[v] for v in ids], dtype=float)
+        arr = np.array([self.arrive_s.get(v, np.nan) for v in ids], dtype=float)
+        return pd.DataFrame(
+            {"vehicle": ids, "depart_s": dep, "arrive_s": arr, "travel_time_s": arr - dep}
+        )
