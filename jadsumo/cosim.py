@@ -114,6 +114,7 @@ def simulate(
     *,
     progress: bool = True,
     record: bool = True,
+    sumo_drives: bool = False,
 ) -> tuple[Recorder, RunStats, Timings]:
     """Run the co-simulation of ``scenario`` and return what it recorded.
 
@@ -123,6 +124,8 @@ def simulate(
         command: the SUMO command (:func:`jadsumo.sumo.sumo_command`).
         progress: show a progress bar (only on a TTY, and only after 2 s).
         record: keep trajectories (the benchmark switches this off).
+        sumo_drives: impose nothing and let SUMO's own car-following model (the vType's IDM)
+            drive; used to check the harness against SUMO's IDM.
     """
     dt = scenario.driver.step_s
     n_steps = round(scenario.duration_s / dt)
@@ -157,7 +160,7 @@ def simulate(
         for k in range(n_steps):
             t0 = clock()
             n = len(plat.ids)
-            if n:
+            if n and not sumo_drives:
                 gap = np.empty(n)
                 gap[0] = np.inf
                 np.subtract(plat.pos[:-1] - length, plat.pos[1:], out=gap[1:])
@@ -207,8 +210,9 @@ def simulate(
             if (k + 1) % every_traj == 0 and plat.ids:
                 pos_sumo = sim.lane_positions(plat.ids)
                 v_sumo = sim.speeds(plat.ids)
-                err = float(np.max(np.abs(pos_sumo - plat.pos)))
-                stats.max_sync_error_m = max(stats.max_sync_error_m, err)
+                if not sumo_drives:
+                    err = float(np.max(np.abs(pos_sumo - plat.pos)))
+                    stats.max_sync_error_m = max(stats.max_sync_error_m, err)
                 plat.pos = pos_sumo
                 plat.v = v_sumo
                 rec.trajectories(t_now, plat.ids, geom.to_chainage(pos_sumo), v_sumo, plat.accel)

@@ -259,3 +259,29 @@ def build_network(scenario: Scenario, out_dir: Path, loop_file: str = "NUL") -> 
     loops = write_loops(scenario, geom, out_dir, loop_file)
     routes, n = write_routes(scenario, out_dir)
     return NetworkFiles(net=net, loops=loops, routes=routes, geometry=geom, n_vehicles=n)
+
+
+def write_vtypes(scenario: Scenario, out_dir: Path) -> Path:
+    """The vehicle types as an additional file (for users opening ``sumo_net/`` themselves)."""
+    path = out_dir / "vtypes.add.xml"
+    path.write_text(
+        "<?xml version='1.0' encoding='UTF-8'?>\n<additional>\n"
+        + vtype_xml(scenario)
+        + "\n</additional>\n",
+        encoding="utf-8",
+    )
+    return path
+
+
+def write_sumo_net(scenario: Scenario, out_dir: Path) -> list[Path]:
+    """Regenerate a ``sumo_net/`` folder: plain XML sources, the net, loops and vehicle types.
+
+    Written atomically: the folder is replaced only when every file is there.
+    """
+    from jadsumo.rundir import atomic_dir
+
+    with atomic_dir(out_dir) as tmp:
+        net = build_net(scenario, tmp)
+        write_loops(scenario, LaneGeometry.from_net(net), tmp)
+        write_vtypes(scenario, tmp)
+    return sorted(out_dir.resolve().iterdir())

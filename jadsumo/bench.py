@@ -1,0 +1,145 @@
+"""``jadsumo bench``: the truth generator against plain SUMO on the same traffic, side by side.
+
+For every step size the same network, routes (same demand, seed and horizon) are run
+
+* (a) ``plain-sumo``: the ``sumo`` binary, SUMO's own IDM drives every vehicle (``idmStepping`` =
+  step, so one IDM iteration per step); loops as in a run;
+* (b) ``jadsumo``: the co-simulation with the IDM+ truth imposed through libsumo, recording
+  trajectories as a run does;
+* (c) ``jadsumo-idm``: the same harness with ``driver.model = "idm"`` — the same law as (a), so
+  the same traffic vehicle for vehicle; its ratio isolates the harness's cost.
+
+Runs alternate a, b, c, a, b, c, … so that drifts in machine load hit all three alike. Ratios are
+wall-time ratios of runs of the same repetition; vehicle-steps per second are reported too
+(IDM+ traffic jams at the sag, so (b) has more vehicle-steps than (a)).
+"""
+
+from __future__ import annotations
+
+import re
+import statistics
+import subprocess
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+from jadsumo.cosim import simulate
+from jadsumo.network import build_network
+from jadsumo.scenario import Scenario
+from jadsumo.sumo import sumo_command
+
+
+def _plain_sumo(command: list[str]) -> tuple[float, float]:
+    """Wall time [s] and vehicle-steps of the plain ``sumo`` binary on ``command``."""
+    i = command.index("--duration-log.disable")
+    cmd = [*command[:i], *command[i + 2 :], "--duration-log.statistics", "true"]
+    t0 = time.perf_counter()
+    proc = subprocess.run(
+        cmd,
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    wall = time.perf_counter() - t0
+    if proc.returncode != 0:
+        raise RuntimeError(f"plain sumo failed: {proc.stderr.strip()[-500:]}")
+    ups = re.search(r"UPS: ([0-9.]+)", proc.stdout)
+    dur = re.search(r"Duration: ([0-9.]+)s", proc.stdout)
+    veh_steps = float(ups.group(1)) * float(dur.group(1)) if ups and dur else float("nan")
+    return wall, veh_steps
+
+
+def _harness(scenario: Scenario, files: Any, command: list[str]) -> tuple[float, float, dict]:
+    t0 = time.perf_counter()
+    _, stats, timings = simulate(scenario, files, command, progress=False)
+    return time.perf_counter() - t0, float(stats.vehicle_steps), timings.as_dict()
+
+
+def _summary(values: list[float]) -> dict[str, float]:
+    return {
+        "min": round(min(values), 4),
+        "median": round(statistics.median(values), 4),
+        "max": round(max(values), 4),
+    }
+
+
+def bench_step(base: Scenario, step_s: float, duration_s: float, repeat: int) -> dict[str, Any]:
+    """Benchmark one step size; see the module docstring."""
+    scen = base.replace({"driver.step_s": step_s, "duration_s": duration_s})
+    scen_idm = scen.replace({"driver.model": "idm"})
+    with tempfile.TemporaryDirectory(prefix="jadsumo-bench-") as tmp:
+        files = build_network(scen, Path(tmp))
+        command = sumo_command(scen, files.net, files.routes, files.loops)
+        rows: dict[str, list[tuple[float, float]]] = {"plain": [], "jadsumo": [], "idm": []}
+        timings: list[dict] = []
+        for _ in range(repeat):
+            rows["plain"].append(_plain_sumo(command))
+            wall, vs, tm = _harness(scen, files, command)
+            rows["jadsumo"].append((wall, vs))
+            timings.append(tm)
+            wall, vs, _ = _harness(scen_idm, files, command)
+            rows["idm"].append((wall, vs))
+    ratio = [b[0] / a[0] for a, b in zip(rows["plain"], rows["jadsumo"], strict=True)]
+    ratio_idm = [b[0] / a[0] for a, b in zip(rows["plain"], rows["idm"], strict=True)]
+    per_vs = [
+        (b[0] / b[1]) / (a[0] / a[1]) for a, b in zip(rows["plain"], rows["jadsumo"], strict=True)
+    ]
+
+    def vsps(key: str) -> dict[str, float]:
+        return _summary([vs / w for w, vs in rows[key]])
+
+    return {
+        "step_s": step_s,
+        "duration_s": duration_s,
+        "repeat": repeat,
+        "wall_s": {k: _summary([w for w, _ in v]) for k, v in rows.items()},
+        "vehicle_steps": {k: v[0][1] for k, v in rows.items()},
+        "vehicle_steps_per_s": {k: vsps(k) for k in rows},
+        "ratio": _summary(ratio),
+        "ratio_idm_harness": _summary(ratio_idm),
+        "ratio_per_vehicle_step": _summary(per_vs),
+        "jadsumo_timings_s": timings[len(timings) // 2],
+    }
+
+
+def run_bench(
+    base: Scenario, steps: list[float], duration_s: float, repeat: int
+) -> dict[str, Any]:
+    """All step sizes; ``ratio_median`` is the median wall ratio jadsumo/plain SUMO at the
+    first step size (the worst one over all step sizes is ``ratio_median_worst``)."""
+    results = [bench_step(base, s, duration_s, repeat) for s in steps]
+    return {
+        "scenario": base.name,
+        "ratio_median": results[0]["ratio"]["median"],
+        "ratio_median_worst": max(r["ratio"]["median"] for r in results),
+        "results": results,
+    }
+
+
+def format_report(report: dict[str, Any]) -> str:
+    lines = [f"jadsumo bench on scenario {report['scenario']!r} (wall-time ratios, same traffic)"]
+    for r in report["results"]:
+        w = r["wall_s"]
+        vs = r["vehicle_steps_per_s"]
+        lines += [
+            f"  step {r['step_s']:g} s, {r['duration_s']:g} s simulated, {r['repeat']} repetitions",
+            f"    plain sumo (IDM)     wall {w['plain']['median']:8.2f} s   "
+            f"{vs['plain']['median'] / 1e6:.2f} M veh-steps/s",
+            f"    jadsumo (IDM+ truth) wall {w['jadsumo']['median']:8.2f} s   "
+            f"{vs['jadsumo']['median'] / 1e6:.2f} M veh-steps/s",
+            f"    jadsumo (IDM law)    wall {w['idm']['median']:8.2f} s   "
+            f"{vs['idm']['median'] / 1e6:.2f} M veh-steps/s",
+            "    ratio jadsumo/plain  min {min:.3f}  median {median:.3f}  max {max:.3f}".format(
+                **r["ratio"]
+            ),
+            "    ratio per veh-step   min {min:.3f}  median {median:.3f}  max {max:.3f}".format(
+                **r["ratio_per_vehicle_step"]
+            ),
+            "    ratio IDM harness    min {min:.3f}  median {median:.3f}  max {max:.3f}".format(
+                **r["ratio_idm_harness"]
+            ),
+            f"    where jadsumo's time goes [s]: {r['jadsumo_timings_s']}",
+        ]
+    lines.append(f"ratio_median = {report['ratio_median']:.3f}")
+    return "\n".join(lines)

@@ -1,0 +1,169 @@
+"""Command line: ``jadsumo run | plot | net | bench``.
+
+Exit status: 0 success, 2 bad input (one clear line on stderr, nothing written), 1 anything else.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from jadsumo import __version__
+from jadsumo.scenario import ScenarioError, list_presets, load_scenario
+
+EXIT_OK, EXIT_FAIL, EXIT_BAD_INPUT = 0, 1, 2
+
+
+class BadInput(Exception):
+    """Anything the user can fix in the command or its files (exit status 2)."""
+
+
+def _add_scenario_args(p: argparse.ArgumentParser, positional: bool = True) -> None:
+    if positional:
+        p.add_argument(
+            "scenario",
+            nargs="?",
+            default="default",
+            help=f"a scenario TOML file or a preset ({', '.join(list_presets())}); "
+            "default: %(default)s",
+        )
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="SECTION.KEY=VALUE",
+        help="override one field (repeatable), e.g. --set driver.step_s=0.01",
+    )
+
+
+def _parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(
+        prog="jadsumo",
+        description="SUMO co-simulation of jam-absorption driving with data assimilation.",
+    )
+    ap.add_argument("--version", action="version", version=f"jadsumo {__version__}")
+    sub = ap.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("run", help="one run of a scenario into a run directory")
+    _add_scenario_args(p)
+    p.add_argument("--out", type=Path, help="the run directory (default: runs/<name>)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+    p = sub.add_parser("plot", help="figures of a finished run, PNGs into RUN_DIR")
+    p.add_argument("run_dir", type=Path)
+
+    p = sub.add_parser("net", help="regenerate the SUMO network (sumo_net/)")
+    p.add_argument("--scenario", default="default", help="scenario file or preset")
+    p.add_argument("--out", type=Path, default=Path("sumo_net"), help="default: %(default)s")
+    _add_scenario_args(p, positional=False)
+
+    p = sub.add_parser("bench", help="jadsumo's truth generator vs plain SUMO, side by side")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--repeat", type=int, default=3, help="repetitions (default: %(default)s)")
+    p.add_argument("--duration", type=float, default=1800.0, help="simulated seconds per run")
+    p.add_argument("--scenario", default="default", help="scenario file or preset")
+    p.add_argument(
+        "--steps",
+        default="0.1,0.01",
+        help="comma-separated driver.step_s values (default: %(default)s)",
+    )
+    _add_scenario_args(p, positional=False)
+    return ap
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from jadsumo.runner import run_scenario
+
+    scenario = load_scenario(args.scenario, args.overrides)
+    out = args.out if args.out is not None else Path("runs") / scenario.name
+    if out.exists() and not out.is_dir():
+        raise BadInput(f"--out {str(out)!r}: exists and is not a directory")
+    progress = not args.no_progress and sys.stderr.isatty()
+    m = run_scenario(scenario, out, progress=progress)
+    att = "n/a" if m["att_s"] is None else f"{m['att_s']:.1f} s"
+    print(
+        f"{out}: {m['n_vehicles']} vehicles, ATT {att}, collisions {m['collisions']}, "
+        f"wall {m['wall_s']:.1f} s"
+    )
+    return EXIT_OK
+
+
+def cmd_plot(args: argparse.Namespace) -> int:
+    import pandas as pd
+
+    from jadsumo.network import loop_chainages
+    from jadsumo.plots import loop_speed_heatmap, time_space_diagram
+    from jadsumo.rundir import require_run_dir
+
+    try:
+        run_dir = require_run_dir(
+            args.run_dir, ("scenario.toml", "trajectories.parquet", "detectors.parquet")
+        )
+    except FileNotFoundError as exc:
+        raise BadInput(str(exc)) from None
+    scenario = load_scenario(run_dir / "scenario.toml")
+    traj = pd.read_parquet(run_dir / "trajectories.parquet")
+    det = pd.read_parquet(run_dir / "detectors.parquet")
+    figures = {
+        "time_space.png": time_space_diagram(traj, scenario, loop_chainages(scenario)),
+        "loop_speeds.png": loop_speed_heatmap(det, scenario),
+    }
+    for name, fig in figures.items():
+        tmp = run_dir / f".{name}.tmp"
+        fig.savefig(tmp, dpi=150, format="png")
+        os.replace(tmp, run_dir / name)
+        print(run_dir / name)
+    return EXIT_OK
+
+
+def cmd_net(args: argparse.Namespace) -> int:
+    from jadsumo.network import write_sumo_net
+
+    scenario = load_scenario(args.scenario, args.overrides)
+    for path in write_sumo_net(scenario, args.out):
+        print(path)
+    return EXIT_OK
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    from jadsumo.bench import format_report, run_bench
+
+    try:
+        steps = [float(s) for s in args.steps.split(",")]
+    except ValueError:
+        raise BadInput(f"--steps {args.steps!r}: expected comma-separated numbers") from None
+    if args.repeat < 1:
+        raise BadInput(f"--repeat {args.repeat}: must be >= 1")
+    if args.duration <= 0:
+        raise BadInput(f"--duration {args.duration}: must be > 0")
+    base = load_scenario(args.scenario, args.overrides)
+    report = run_bench(base, steps, args.duration, args.repeat)
+    print(json.dumps(report, indent=2) if args.json else format_report(report))
+    return EXIT_OK
+
+
+COMMANDS = {"run": cmd_run, "plot": cmd_plot, "net": cmd_net, "bench": cmd_bench}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    try:
+        return COMMANDS[args.command](args)
+    except (ScenarioError, BadInput) as exc:
+        print(f"jadsumo {args.command}: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print(f"jadsumo {args.command}: interrupted", file=sys.stderr)
+        return 130
+    except Exception as exc:
+        print(f"jadsumo {args.command}: failed: {type(exc).__name__}: {exc}", file=sys.stderr)
+        return EXIT_FAIL
+
+
+if __name__ == "__main__":
+    sys.exit(main())

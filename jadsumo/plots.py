@@ -1,0 +1,103 @@
+"""Figures of a run. Every function takes tables (not files) and returns a matplotlib Figure;
+the caller saves it. Nothing here reads files or touches the global pyplot state."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+from matplotlib.axes import Axes
+from matplotlib.collections import LineCollection
+from matplotlib.colors import Normalize
+from matplotlib.figure import Figure
+
+from jadsumo.scenario import Scenario
+
+
+def time_space_diagram(
+    traj: pd.DataFrame,
+    scenario: Scenario,
+    loop_pos_m: np.ndarray | None = None,
+    *,
+    ax: Axes | None = None,
+    every_nth_vehicle: int = 1,
+    v_max: float | None = None,
+) -> Figure:
+    """Trajectories in the time-space plane coloured by speed [m/s] (paper Fig. 5 style).
+
+    The sag (``road.sag_begin_m`` – ``road.sag_end_m``) is shaded and the loops drawn as thin
+    horizontal lines. Positions are shown in km, time in minutes.
+
+    Args:
+        traj: the ``trajectories.parquet`` table.
+        scenario: the run's scenario (for the sag and the road length).
+        loop_pos_m: loop chainages [m] to mark; None to leave them out.
+        ax: draw into this Axes instead of a new figure.
+        every_nth_vehicle: thin out the vehicles for very dense runs.
+        v_max: top of the colour scale [m/s] (default: the driver's v_des).
+    """
+    if ax is None:
+        fig = Figure(figsize=(10, 5.5), layout="constrained")
+        ax = fig.add_subplot()
+    else:
+        fig = ax.get_figure()  # type: ignore[assignment]
+    road = scenario.road
+    v_top = scenario.driver.v_des_mps if v_max is None else v_max
+    norm = Normalize(vmin=0.0, vmax=v_top)
+    segments: list[np.ndarray] = []
+    colours: list[np.ndarray] = []
+    if not traj.empty:
+        df = traj.sort_values(["vehicle", "t_s"], kind="stable")
+        vehicles = df["vehicle"].to_numpy()
+        keep_ids = pd.unique(vehicles)[::every_nth_vehicle]
+        df = df[df["vehicle"].isin(keep_ids)]
+        t = df["t_s"].to_numpy() / 60.0
+        x = df["pos_m"].to_numpy() / 1000.0
+        v = df["speed_mps"].to_numpy()
+        veh = df["vehicle"].to_numpy()
+        same = veh[1:] == veh[:-1]
+        pts = np.stack([t, x], axis=1)
+        seg = np.stack([pts[:-1], pts[1:]], axis=1)[same]
+        segments = [seg]
+        colours = [(v[:-1][same] + v[1:][same]) / 2]
+    if segments:
+        lc = LineCollection(np.concatenate(segments), cmap="jet_r", norm=norm, linewidths=0.4)
+        lc.set_array(np.concatenate(colours))
+        ax.add_collection(lc)
+        cb = fig.colorbar(lc, ax=ax, pad=0.01)
+        cb.set_label("speed [m/s]")
+    ax.axhspan(road.sag_begin_m / 1000, road.sag_end_m / 1000, color="0.5", alpha=0.25, lw=0)
+    ax.text(
+        0.005,
+        (road.sag_begin_m + road.sag_end_m) / 2000,
+        " sag",
+        transform=ax.get_yaxis_transform(),
+        va="center",
+        fontsize=8,
+    )
+    if loop_pos_m is not None:
+        for p in np.asarray(loop_pos_m, dtype=float):
+            ax.axhline(p / 1000, color="k", lw=0.3, alpha=0.5)
+    ax.set_xlim(0, scenario.duration_s / 60)
+    ax.set_ylim(0, road.length_m / 1000)
+    ax.set_xlabel("time [min]")
+    ax.set_ylabel("position [km]")
+    ax.set_title(f"{scenario.name}: time-space diagram (loops as thin lines, sag shaded)")
+    return fig
+
+
+def loop_speed_heatmap(detectors: pd.DataFrame, scenario: Scenario) -> Figure:
+    """60-s loop mean speed [m/s] over time and position (what the estimator sees)."""
+    fig = Figure(figsize=(10, 4), layout="constrained")
+    ax = fig.add_subplot()
+    table = detectors.pivot(index="pos_m", columns="t_s", values="speed_mps")
+    t = table.columns.to_numpy() / 60.0
+    x = table.index.to_numpy() / 1000.0
+    mesh = ax.pcolormesh(
+        t, x, table.to_numpy(), shading="nearest", cmap="jet_r", vmin=0,
+        vmax=scenario.driver.v_des_mps,
+    )
+    fig.colorbar(mesh, ax=ax, pad=0.01).set_label("loop speed [m/s]")
+    ax.set_xlabel("time [min] (end of period)")
+    ax.set_ylabel("loop position [km]")
+    ax.set_title(f"{scenario.name}: loop speeds")
+    return fig
