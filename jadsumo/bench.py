@@ -103,9 +103,7 @@ def bench_step(base: Scenario, step_s: float, duration_s: float, repeat: int) ->
     }
 
 
-def run_bench(
-    base: Scenario, steps: list[float], duration_s: float, repeat: int
-) -> dict[str, Any]:
+def run_bench(base: Scenario, steps: list[float], duration_s: float, repeat: int) -> dict[str, Any]:
     """All step sizes; ``ratio_median`` is the median wall ratio jadsumo/plain SUMO at the
     first step size (the worst one over all step sizes is ``ratio_median_worst``)."""
     results = [bench_step(base, s, duration_s, repeat) for s in steps]

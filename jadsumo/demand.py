@@ -11,6 +11,7 @@ last one. Its integral Λ(t) is the expected number of arrivals by t. Arrivals a
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Literal
 
 import numpy as np
@@ -37,8 +38,8 @@ def cumulative_demand(
 
 
 def arrival_times(
-    knots_s: tuple[float, ...] | FloatArray,
-    flow_veh_h: tuple[float, ...] | FloatArray,
+    knots_s: Sequence[float] | FloatArray,
+    flow_veh_h: Sequence[float] | FloatArray,
     horizon_s: float,
     kind: Literal["poisson", "uniform"],
     rng: np.random.Generator,

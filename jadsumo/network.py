@@ -1,4 +1,4 @@
-"""The SUMO network of the sag corridor: plain XML sources, netconvert, loops, vehicle types, routes.
+"""The SUMO network of the sag corridor: plain XML, netconvert, loops, vehicle types, routes.
 
 The corridor is one single-lane edge ``road`` from node ``entrance`` (chainage 0) to ``exit``. Its
 shape carries the elevation z(p) of paper eq. 1 integrated along the chainage, with a point every
@@ -196,7 +196,9 @@ def write_loops(scenario: Scenario, geom: LaneGeometry, out_dir: Path, file: str
     ]
     path = out_dir / "loops.add.xml"
     path.write_text(
-        "<?xml version='1.0' encoding='UTF-8'?>\n<additional>\n" + "\n".join(rows) + "\n</additional>\n",
+        "<?xml version='1.0' encoding='UTF-8'?>\n<additional>\n"
+        + "\n".join(rows)
+        + "\n</additional>\n",
         encoding="utf-8",
     )
     return path

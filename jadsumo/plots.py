@@ -60,7 +60,8 @@ def time_space_diagram(
         segments = [seg]
         colours = [(v[:-1][same] + v[1:][same]) / 2]
     if segments:
-        lc = LineCollection(np.concatenate(segments), cmap="jet_r", norm=norm, linewidths=0.4)
+        segs = np.concatenate(segments)  # (n, 2, 2) array: what LineCollection takes fastest
+        lc = LineCollection(segs, cmap="jet_r", norm=norm, linewidths=0.4)  # type: ignore[arg-type]
         lc.set_array(np.concatenate(colours))
         ax.add_collection(lc)
         cb = fig.colorbar(lc, ax=ax, pad=0.01)
@@ -93,7 +94,12 @@ def loop_speed_heatmap(detectors: pd.DataFrame, scenario: Scenario) -> Figure:
     t = table.columns.to_numpy() / 60.0
     x = table.index.to_numpy() / 1000.0
     mesh = ax.pcolormesh(
-        t, x, table.to_numpy(), shading="nearest", cmap="jet_r", vmin=0,
+        t,
+        x,
+        table.to_numpy(),
+        shading="nearest",
+        cmap="jet_r",
+        vmin=0,
         vmax=scenario.driver.v_des_mps,
     )
     fig.colorbar(mesh, ax=ax, pad=0.01).set_label("loop speed [m/s]")

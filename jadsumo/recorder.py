@@ -29,7 +29,9 @@ class Recorder:
         self.loop_ids = list(loop_ids)
         self.record_trajectories = record_trajectories
         self._traj: list[tuple[float, list[str], FloatArray, FloatArray, FloatArray]] = []
-        self._det: list[tuple[float, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]] = []
+        self._det: list[
+            tuple[float, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]
+        ] = []
         self.depart_s: dict[str, float] = {}
         self.arrive_s: dict[str, float] = {}
         self.pending = 0

@@ -1,4 +1,4 @@
-"""One run: network, co-simulation, tables and metrics, into a run directory (complete or absent)."""
+"""One run: network, co-simulation, tables and metrics, into a run directory (all or nothing)."""
 
 from __future__ import annotations
 

@@ -473,7 +473,6 @@ def validate(s: Scenario) -> None:
 
     det = s.detectors
     _positive("detectors.spacing_m", det.spacing_m, r.length_m)
-    _multiple("detectors.spacing_m", det.spacing_m, "ctm.cell_m", s.ctm.cell_m)
     if not is_multiple(r.length_m, det.spacing_m):
         _fail(
             "detectors.spacing_m",
@@ -497,6 +496,8 @@ def validate(s: Scenario) -> None:
     _positive("ctm.cell_m", c.cell_m, r.length_m)
     if not is_multiple(r.length_m, c.cell_m):
         _fail("ctm.cell_m", c.cell_m, f"cells must tile road.length_m = {r.length_m:g} exactly")
+    # loops sit on cell boundaries
+    _multiple("detectors.spacing_m", det.spacing_m, "ctm.cell_m", c.cell_m)
     _positive("ctm.step_s", c.step_s, det.period_s)
     _multiple("ctm.step_s", c.step_s, "driver.step_s", dt)
     if not 0.0 <= c.sag_cells_from_m < r.length_m or not (
@@ -579,4 +580,3 @@ def validate(s: Scenario) -> None:
 
     _positive("output.trajectory_period_s", s.output.trajectory_period_s, s.duration_s)
     _multiple("output.trajectory_period_s", s.output.trajectory_period_s, "driver.step_s", dt)
-

@@ -105,6 +105,8 @@ class SumoSession:
     def __init__(self, command: Sequence[str]) -> None:
         self.command = list(command)
         self.gui = Path(self.command[0]).name.startswith("sumo-gui")
+        self._last_time = 0.0  # SUMO's clock, kept here too so errors can name the time
+        self._dt = 0.0
 
     def __enter__(self) -> SumoSession:
         if SumoSession._active:
@@ -116,6 +118,8 @@ class SumoSession:
         except Exception as exc:  # libsumo raises its own, unpicklable types
             raise _wrap("starting", exc) from None
         SumoSession._active = True
+        self._last_time = self.time()
+        self._dt = float(libsumo.simulation.getDeltaT())
         return self
 
     def __exit__(
@@ -131,7 +135,7 @@ class SumoSession:
             SumoSession._active = False
             try:
                 libsumo.close()
-            except Exception:  # noqa: S110 - closing a dead simulation is not an error here
+            except Exception:
                 pass
 
     # -- clock ---------------------------------------------------------------------------
@@ -140,7 +144,8 @@ class SumoSession:
         try:
             libsumo.simulationStep()
         except Exception as exc:
-            raise _wrap(f"stepping at t = {self.time():.2f} s", exc) from None
+            raise _wrap(f"stepping at t = {self._last_time:.2f} s", exc) from None
+        self._last_time += self._dt
 
     @staticmethod
     def time() -> float:
@@ -166,9 +171,7 @@ class SumoSession:
     @staticmethod
     def pending_count() -> int:
         """Vehicles loaded but not yet inserted (waiting at the entrance)."""
-        return int(libsumo.simulation.getMinExpectedNumber()) - int(
-            libsumo.vehicle.getIDCount()
-        )
+        return int(libsumo.simulation.getMinExpectedNumber()) - int(libsumo.vehicle.getIDCount())
 
     def lane_positions(self, ids: Sequence[str]) -> FloatArray:
         get = libsumo.vehicle.getLanePosition

@@ -1,0 +1,193 @@
+"""Scenario tests on short real SUMO runs: the harness, loops, reproducibility, faults."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+import jadsumo.cosim
+from jadsumo.cli import main
+from jadsumo.cosim import simulate
+from jadsumo.network import build_network, loop_chainages
+from jadsumo.runner import run_scenario
+from jadsumo.scenario import Scenario, load_scenario
+from jadsumo.sumo import SumoError, SumoSession, sumo_command
+
+pytestmark = pytest.mark.sumo
+
+SHORT = ["duration_s=600", "demand.time_s=[0.0]", "demand.flow_veh_h=[1800.0]"]
+
+
+def _sim(s: Scenario, d: Path, **kw: bool) -> pd.DataFrame:
+    files = build_network(s, d)
+    rec, stats, _ = simulate(s, files, sumo_command(s, files.net, files.routes, files.loops), **kw)
+    assert stats.collisions == 0
+    return rec.trajectory_table()
+
+
+@pytest.mark.parametrize("dt", [0.1, 0.01])
+def test_harness_with_idm_law_reproduces_sumos_idm(dt: float, tmp_path: Path) -> None:
+    """With driver.model = "idm" and no gradient term the external harness imposes exactly
+    SUMO's IDM law. SUMO is configured with idmStepping = Δt (one Euler iteration per step), so
+    both integrate the same equations; what remains is floating-point round-off in SUMO's
+    formulation, accumulating to a few µm over 600 s: tolerance 1e-5 m and 1e-7 m/s.
+    A Poisson platoon at 1800 veh/h gives plenty of car-following interaction."""
+    s = load_scenario(
+        "default",
+        [*SHORT, f"driver.step_s={dt}", "driver.model='idm'", "driver.theta_mps2=0.0"],
+    )
+    ours = _sim(s, tmp_path / "a", progress=False)
+    theirs = _sim(s, tmp_path / "b", progress=False, sumo_drives=True)
+    m = ours.merge(theirs, on=["t_s", "vehicle"], suffixes=("_h", "_s"))
+    assert len(m) == len(ours) == len(theirs) > 50_000
+    assert (m.pos_m_h - m.pos_m_s).abs().max() < 1e-5
+    assert (m.speed_mps_h - m.speed_mps_s).abs().max() < 1e-7
+    # and the platoon did interact: plenty of vehicles below v_des
+    assert (theirs.speed_mps < 26.0).mean() > 0.2
+
+
+def test_gradient_makes_the_difference(tmp_path: Path) -> None:
+    """The same platoon with the gradient term on: vehicles slow on the +3 % uphill, unlike in
+    SUMO's slope-blind IDM."""
+    s = load_scenario("default", [*SHORT, "driver.model='idm'"])
+    ours = _sim(s, tmp_path / "a", progress=False)
+    theirs = _sim(s, tmp_path / "b", progress=False, sumo_drives=True)
+    up = lambda df: df[(df.pos_m > 9300) & (df.pos_m < 9900)].speed_mps.mean()  # noqa: E731
+    assert up(theirs) - up(ours) > 1.0
+
+
+def _crossing_times(traj: pd.DataFrame, x: float) -> pd.Series:
+    """Per vehicle, the time its front reaches chainage x (linear between samples)."""
+    t = traj.t_s.to_numpy()
+    p = traj.pos_m.to_numpy()
+    veh = traj.vehicle.to_numpy()
+    hit = (veh[1:] == veh[:-1]) & (p[:-1] < x) & (p[1:] >= x)
+    i = np.flatnonzero(hit)
+    tc = t[i] + (x - p[i]) / (p[i + 1] - p[i]) * (t[i + 1] - t[i])
+    return pd.Series(tc, index=veh[i])
+
+
+def test_loops_match_the_trajectories(tmp_path: Path) -> None:
+    """Loop counts and time occupancies equal what the trajectories imply: a vehicle is counted
+    in the period in which its front crosses the loop; it occupies the loop from then until its
+    back has passed (front at loop + L), SUMO's time-occupancy definition (vehicle length only).
+    Crossing times are interpolated between trajectory samples taken every step; the test allows
+    one vehicle per period (a crossing right at a period edge)."""
+    s = load_scenario("default", [*SHORT, "output.trajectory_period_s=0.1"])
+    run = tmp_path / "run"
+    run_scenario(s, run, progress=False)
+    traj = pd.read_parquet(run / "trajectories.parquet").sort_values(["vehicle", "t_s"])
+    det = pd.read_parquet(run / "detectors.parquet")
+    period = s.detectors.period_s
+    length = s.driver.length_m
+    edges = np.arange(0, s.duration_s + period, period)
+    checked = 0
+    for x in loop_chainages(s)[[0, 1, 4, 10, 17, 20]]:
+        t_in = _crossing_times(traj, x)
+        t_out = _crossing_times(traj, x + length).reindex(t_in.index)
+        counts = np.histogram(t_in.to_numpy(), bins=edges)[0]
+        lo = np.maximum(t_in.to_numpy()[:, None], edges[None, :-1])
+        hi = np.minimum(t_out.to_numpy()[:, None], edges[None, 1:])
+        occ_pct = np.nansum(np.clip(hi - lo, 0, None), axis=0) / period * 100
+        d = det[np.isclose(det.pos_m, x)].sort_values("t_s")
+        assert len(d) == len(counts) == 10
+        n_loop = d.flow_raw_veh_h.to_numpy() * period / 3600
+        assert np.all(np.abs(n_loop - counts) <= 1)
+        one_vehicle_pct = length / 20.0 / period * 100  # one vehicle at >= 20 m/s
+        assert np.all(np.abs(d.occupancy_raw_pct.to_numpy() - occ_pct) <= one_vehicle_pct)
+        checked += counts.sum()
+    assert checked > 500
+
+
+def test_same_scenario_and_seed_give_identical_files(tmp_path: Path) -> None:
+    s = load_scenario("default", ["duration_s=900"])
+    a, b = tmp_path / "a", tmp_path / "b"
+    ma = run_scenario(s, a, progress=False)
+    mb = run_scenario(s, b, progress=False)
+    for name in ("trajectories.parquet", "detectors.parquet", "travel_times.parquet"):
+        assert (a / name).read_bytes() == (b / name).read_bytes(), name
+    assert (a / "scenario.toml").read_text() == (b / "scenario.toml").read_text()
+    volatile = {"wall_s", "timings_s"}
+    assert {k: v for k, v in ma.items() if k not in volatile} == {
+        k: v for k, v in mb.items() if k not in volatile
+    }
+    assert ma["collisions"] == 0 and ma["safety_clips"] == 0
+    assert ma["max_sync_error_m"] == 0.0
+    # a different seed gives different traffic
+    mc = run_scenario(s.replace({"seed": 2}), tmp_path / "c", progress=False)
+    assert mc["att_s"] != ma["att_s"]
+    # the resolved scenario re-creates the run
+    assert load_scenario(a / "scenario.toml") == s
+    assert json.loads((a / "metrics.json").read_text())["n_vehicles"] == ma["n_vehicles"]
+
+
+def test_collision_counter_can_fail(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A law that ignores the leader while the front vehicle brakes to a stop collides, and
+    the run counts it (the counters are not checks that cannot fail)."""
+    real = jadsumo.cosim.step_speeds
+    calls = [0]
+
+    def blind(v, gap, v_leader, g, gc, p, dt):  # type: ignore[no-untyped-def]
+        v_next, gc_next, a, n = real(v, np.full_like(gap, np.inf), v_leader, g, gc, p, dt)
+        calls[0] += 1
+        if calls[0] * dt > 100.0:  # the front vehicle (then near 2.7 km) stops
+            v_next[0] = max(0.0, v[0] - 3.0 * dt)
+        return v_next, gc_next, a, n
+
+    monkeypatch.setattr(jadsumo.cosim, "step_speeds", blind)
+    s = load_scenario(
+        "default", ["duration_s=600", "demand.time_s=[0.0]", "demand.flow_veh_h=[2400.0]"]
+    )
+    m = run_scenario(s, tmp_path / "r", progress=False)
+    assert m["collisions"] > 0 and m["sumo_collisions"] > 0
+
+
+def test_sumo_failing_mid_run_leaves_no_run_directory(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    real_step = SumoSession.step
+
+    def failing(self: SumoSession) -> None:
+        if self.time() >= 100.0:
+            import libsumo
+
+            libsumo.close()  # SUMO goes away under the running co-simulation
+        real_step(self)
+
+    monkeypatch.setattr(SumoSession, "step", failing)
+    out = tmp_path / "runs" / "x"
+    with pytest.raises(SumoError, match=r"SUMO failed while stepping at t = 100\.00 s"):
+        run_scenario(load_scenario("default", ["duration_s=300"]), out, progress=False)
+    assert not out.exists()
+    assert list((tmp_path / "runs").iterdir()) == []
+    # through the command line: exit 1 with one clear line, nothing written
+    assert main(["run", "--set", "duration_s=300", "--out", str(out), "--no-progress"]) == 1
+    assert "failed" in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_session_reports_sumo_errors_as_sumo_error(tmp_path: Path) -> None:
+    with pytest.raises(SumoError, match="starting"):
+        with SumoSession(["sumo", "--net-file", str(tmp_path / "missing.net.xml")]):
+            pass
+    assert not SumoSession._active
+
+
+def test_cli_run_and_plot(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "r"
+    assert main(["run", "--set", "duration_s=600", "--out", str(out), "--no-progress"]) == 0
+    assert {p.name for p in out.iterdir()} >= {
+        "scenario.toml",
+        "trajectories.parquet",
+        "detectors.parquet",
+        "metrics.json",
+        "net",
+    }
+    assert main(["plot", str(out)]) == 0
+    assert (out / "time_space.png").stat().st_size > 10_000
+    assert (out / "loop_speeds.png").stat().st_size > 5_000
+    assert not any(p.name.startswith(".") for p in out.iterdir())
