@@ -64,6 +64,7 @@ def run_scenario(scenario: Scenario, out: Path, *, progress: bool = True) -> dic
             "vehicle_steps": stats.vehicle_steps,
             "speed_commands": stats.speed_commands,
             "max_sync_error_m": stats.max_sync_error_m,
+            "max_sync_error_mps": stats.max_sync_error_mps,
             "timings_s": timings.as_dict(),
             "wall_s": round(time.perf_counter() - wall0, 3),
         }

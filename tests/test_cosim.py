@@ -116,7 +116,7 @@ def test_same_scenario_and_seed_give_identical_files(tmp_path: Path) -> None:
         k: v for k, v in mb.items() if k not in volatile
     }
     assert ma["collisions"] == 0 and ma["safety_clips"] == 0
-    assert ma["max_sync_error_m"] == 0.0
+    assert ma["max_sync_error_m"] == 0.0 and ma["max_sync_error_mps"] == 0.0
     # a different seed gives different traffic
     mc = run_scenario(s.replace({"seed": 2}), tmp_path / "c", progress=False)
     assert mc["att_s"] != ma["att_s"]
