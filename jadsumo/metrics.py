@@ -29,3 +29,36 @@ def insertion_delay(travel: pd.DataFrame, scheduled_s: pd.Series) -> float:
         return 0.0
     sched = scheduled_s.reindex(travel["vehicle"]).to_numpy()
     return float(np.nanmax(travel["depart_s"].to_numpy() - sched))
+
+
+def cell_densities(
+    traj: pd.DataFrame,
+    times_s: np.ndarray,
+    cell_m: float,
+    n_cells: int,
+    window_s: float,
+) -> np.ndarray:
+    """Ground-truth cell densities [veh/m] from the trajectories (Edie's definition).
+
+    For each time t in ``times_s`` the density of cell i is the time-mean number of vehicles
+    whose front lies in [i·Δx, (i+1)·Δx) over the trajectory samples in (t − window, t],
+    divided by Δx. With the window equal to the CTM step this is the density the CTM's cell
+    averages stand for. Returns an array of shape (len(times_s), n_cells).
+    """
+    t = traj["t_s"].to_numpy()
+    order = np.argsort(t, kind="stable")
+    t = t[order]
+    cell = np.floor(traj["pos_m"].to_numpy()[order] / cell_m).astype(np.int64)
+    ok = (cell >= 0) & (cell < n_cells)
+    t, cell = t[ok], cell[ok]
+    sample_times = np.unique(traj["t_s"].to_numpy())
+    out = np.zeros((len(times_s), n_cells))
+    eps = 1e-9
+    for k, tk in enumerate(np.asarray(times_s, dtype=float)):
+        lo_s, hi_s = np.searchsorted(sample_times, [tk - window_s + eps, tk + eps])
+        if hi_s == lo_s:
+            continue  # no sample in the window (e.g. before the first vehicle)
+        lo, hi = np.searchsorted(t, [tk - window_s + eps, tk + eps])
+        counts = np.bincount(cell[lo:hi], minlength=n_cells)
+        out[k] = counts / ((hi_s - lo_s) * cell_m)
+    return out
