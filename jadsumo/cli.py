@@ -11,6 +11,7 @@ import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import NoReturn
 
 from jadsumo import __version__
 from jadsumo.scenario import ScenarioError, list_presets, load_scenario
@@ -41,13 +42,20 @@ def _add_scenario_args(p: argparse.ArgumentParser, positional: bool = True) -> N
     )
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors (exit status 2), like every other bad input here."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def _parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(
+    ap = _Parser(
         prog="jadsumo",
         description="SUMO co-simulation of jam-absorption driving with data assimilation.",
     )
     ap.add_argument("--version", action="version", version=f"jadsumo {__version__}")
-    sub = ap.add_subparsers(dest="command", required=True)
+    sub = ap.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     p = sub.add_parser("run", help="one run of a scenario into a run directory")
     _add_scenario_args(p)
@@ -56,6 +64,12 @@ def _parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("plot", help="figures of a finished run, PNGs into RUN_DIR")
     p.add_argument("run_dir", type=Path)
+
+    p = sub.add_parser("estimate", help="re-run only the estimation on a finished run")
+    p.add_argument("run_dir", type=Path)
+    p.add_argument("--method", choices=["ekf", "open-loop"], default="ekf")
+    p.add_argument("--out", type=Path, help="default: RUN_DIR/estimate-<method>")
+    _add_scenario_args(p, positional=False)
 
     p = sub.add_parser("net", help="regenerate the SUMO network (sumo_net/)")
     p.add_argument("--scenario", default="default", help="scenario file or preset")
@@ -97,7 +111,12 @@ def cmd_plot(args: argparse.Namespace) -> int:
     import pandas as pd
 
     from jadsumo.network import loop_chainages
-    from jadsumo.plots import loop_speed_heatmap, time_space_diagram
+    from jadsumo.plots import (
+        density_comparison,
+        loop_speed_heatmap,
+        parameter_estimates,
+        time_space_diagram,
+    )
     from jadsumo.rundir import require_run_dir
 
     try:
@@ -113,11 +132,39 @@ def cmd_plot(args: argparse.Namespace) -> int:
         "time_space.png": time_space_diagram(traj, scenario, loop_chainages(scenario)),
         "loop_speeds.png": loop_speed_heatmap(det, scenario),
     }
+    if (run_dir / "estimates.parquet").is_file() and (run_dir / "parameters.parquet").is_file():
+        est = pd.read_parquet(run_dir / "estimates.parquet")
+        par = pd.read_parquet(run_dir / "parameters.parquet")
+        metrics_file = run_dir / "metrics.json"
+        truth = (
+            json.loads(metrics_file.read_text()).get("fd_true") if metrics_file.is_file() else None
+        )
+        figures["densities.png"] = density_comparison(est, scenario)
+        figures["parameters.png"] = parameter_estimates(par, scenario, truth)
     for name, fig in figures.items():
         tmp = run_dir / f".{name}.tmp"
         fig.savefig(tmp, dpi=150, format="png")
         os.replace(tmp, run_dir / name)
         print(run_dir / name)
+    return EXIT_OK
+
+
+def cmd_estimate(args: argparse.Namespace) -> int:
+    from jadsumo.rundir import require_run_dir
+    from jadsumo.runner import estimate_run
+
+    try:
+        run_dir = require_run_dir(
+            args.run_dir, ("scenario.toml", "trajectories.parquet", "detectors.parquet")
+        )
+    except FileNotFoundError as exc:
+        raise BadInput(str(exc)) from None
+    out, m = estimate_run(run_dir, args.method, args.overrides, args.out)
+    rmse = m["density_rmse_veh_km"]
+    print(
+        f"{out}: {args.method}, density RMSE "
+        f"{'n/a' if rmse is None else f'{rmse:.2f} veh/km'}, final v_fr {m['v_fr_final_mps']} m/s"
+    )
     return EXIT_OK
 
 
@@ -147,7 +194,13 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-COMMANDS = {"run": cmd_run, "plot": cmd_plot, "net": cmd_net, "bench": cmd_bench}
+COMMANDS = {
+    "run": cmd_run,
+    "plot": cmd_plot,
+    "estimate": cmd_estimate,
+    "net": cmd_net,
+    "bench": cmd_bench,
+}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -29,6 +29,7 @@ import numpy as np
 from numpy.typing import NDArray
 from tqdm import tqdm
 
+from jadsumo.assimilation import PeriodicEstimation
 from jadsumo.network import NetworkFiles, loop_chainages, loop_ids, road_geometry
 from jadsumo.recorder import Recorder
 from jadsumo.scenario import Scenario
@@ -53,7 +54,8 @@ class Timings:
     model: float = 0.0
     set_speed: float = 0.0
     bookkeeping: float = 0.0
-    sample: float = 0.0
+    sample: float = 0.0  # trajectories, loops and estimation
+    estimation: float = 0.0  # of which the estimator
 
     def as_dict(self) -> dict[str, float]:
         return {k: round(v, 4) for k, v in dataclasses.asdict(self).items()}
@@ -118,6 +120,7 @@ def simulate(
     progress: bool = True,
     record: bool = True,
     sumo_drives: bool = False,
+    estimation: PeriodicEstimation | None = None,
 ) -> tuple[Recorder, RunStats, Timings]:
     """Run the co-simulation of ``scenario`` and return what it recorded.
 
@@ -129,6 +132,8 @@ def simulate(
         record: keep trajectories (the benchmark switches this off).
         sumo_drives: impose nothing and let SUMO's own car-following model (the vType's IDM)
             drive; used to check the harness against SUMO's IDM.
+        estimation: fed with every loop period's data (as the loops report it, noise included)
+            at the end of the period.
     """
     dt = scenario.driver.step_s
     n_steps = round(scenario.duration_s / dt)
@@ -226,7 +231,11 @@ def simulate(
                 rec.trajectories(t_now, plat.ids, geom.to_chainage(plat.pos), plat.v, plat.accel)
             if (k + 1) % every_det == 0:
                 n_veh, occ, spd = sim.loop_interval(det_ids)
-                rec.detectors(t_now, n_veh, occ, spd, rng_det)
+                flow_fed, occ_fed = rec.detectors(t_now, n_veh, occ, spd, rng_det)
+                if estimation is not None:
+                    t5 = clock()
+                    estimation.period(t_now, flow_fed, occ_fed)
+                    tm.estimation += clock() - t5
             tm.sample += clock() - t4
             if (k + 1) % 100 == 0:
                 bar.update(100)

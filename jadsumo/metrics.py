@@ -62,3 +62,57 @@ def cell_densities(
         counts = np.bincount(cell[lo:hi], minlength=n_cells)
         out[k] = counts / ((hi_s - lo_s) * cell_m)
     return out
+
+
+JAM_SPEED_MPS = 15.0  # a 60-s loop speed below this marks the loop as congested
+FREE_OCCUPANCY_PCT = 5.0  # loop periods below this occupancy count as free flow
+
+
+def true_fundamental_diagram(
+    detectors: pd.DataFrame,
+    *,
+    sag_begin_m: float,
+    sag_end_m: float,
+    capacity_nor_veh_h: float,
+) -> dict[str, float]:
+    """The "true" triangular FD of the simulated traffic, as the loops show it.
+
+    * ``v_fr_mps``: mean 60-s loop speed in free flow (occupancy < 5 %) upstream of the sag;
+    * ``rho_cr_nor_veh_km``: the normal section's capacity (given: the IDM+ equilibrium maximum
+      flow v_des/(s0 + v_des·T + L), which no loop can measure without a bottleneck there) over
+      ``v_fr``;
+    * ``rho_cr_sag_veh_km``: the queue discharge downstream of the sag (mean flow of the loops
+      from the sag end on, over the periods when the last loop upstream of the sag is
+      congested, speed < 15 m/s) over ``v_fr``; NaN when the sag never broke down.
+
+    These are what a triangular CTM with common v_fr needs to reproduce the truth's capacities.
+    """
+    free = detectors[
+        (detectors["occupancy_raw_pct"] < FREE_OCCUPANCY_PCT)
+        & (detectors["pos_m"] < sag_begin_m)
+        & detectors["speed_mps"].notna()
+    ]
+    v_fr = float(free["speed_mps"].mean()) if not free.empty else math.nan
+    upstream = detectors[detectors["pos_m"] < sag_begin_m]["pos_m"].max()
+    ref = detectors[detectors["pos_m"] == upstream].set_index("t_s")["speed_mps"]
+    jam_t = ref.index[(ref < JAM_SPEED_MPS).to_numpy()]
+    down = detectors[(detectors["pos_m"] >= sag_end_m) & detectors["t_s"].isin(jam_t)]
+    q_sag = float(down["flow_raw_veh_h"].mean()) if len(jam_t) else math.nan
+    return {
+        "v_fr_mps": v_fr,
+        "rho_cr_nor_veh_km": capacity_nor_veh_h / v_fr / 3.6,
+        "rho_cr_sag_veh_km": q_sag / v_fr / 3.6,
+        "sag_discharge_veh_h": q_sag,
+        "jam_periods": len(jam_t),
+    }
+
+
+def density_rmse(est: pd.DataFrame, congested_above_veh_km: float) -> tuple[float, float]:
+    """RMSE [veh/km] of the estimated vs the trajectory-derived cell densities: over all cells
+    and analysis times, and over the congested ones only (true density above the threshold)."""
+    err = est["density_veh_km"] - est["true_density_veh_km"]
+    ok = err.notna()
+    overall = float(np.sqrt(np.mean(err[ok] ** 2))) if ok.any() else math.nan
+    cong = ok & (est["true_density_veh_km"] > congested_above_veh_km)
+    congested = float(np.sqrt(np.mean(err[cong] ** 2))) if cong.any() else math.nan
+    return overall, congested

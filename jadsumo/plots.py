@@ -107,3 +107,71 @@ def loop_speed_heatmap(detectors: pd.DataFrame, scenario: Scenario) -> Figure:
     ax.set_ylabel("loop position [km]")
     ax.set_title(f"{scenario.name}: loop speeds")
     return fig
+
+
+def density_comparison(estimates: pd.DataFrame, scenario: Scenario) -> Figure:
+    """Estimated vs trajectory-derived cell densities [veh/km], time-space heat maps side by
+    side (same colour scale)."""
+    fig = Figure(figsize=(12, 4.5), layout="constrained")
+    axes = fig.subplots(1, 2, sharey=True)
+    vmax = max(
+        float(np.nanmax(estimates["density_veh_km"])),
+        float(np.nanmax(estimates["true_density_veh_km"]))
+        if estimates["true_density_veh_km"].notna().any()
+        else 0.0,
+    )
+    mesh = None
+    for ax, col, title in zip(
+        axes,
+        ("density_veh_km", "true_density_veh_km"),
+        (f"estimated ({scenario.estimation.method})", "truth (trajectories)"),
+        strict=True,
+    ):
+        table = estimates.pivot(index="cell", columns="t_s", values=col)
+        t = table.columns.to_numpy() / 60.0
+        x = (
+            estimates.groupby("cell")["x_from_m"].first().to_numpy() + scenario.ctm.cell_m / 2
+        ) / 1000
+        mesh = ax.pcolormesh(
+            t, x, table.to_numpy(), shading="nearest", cmap="viridis", vmin=0, vmax=vmax
+        )
+        ax.axhline(scenario.road.sag_begin_m / 1000, color="w", lw=0.6, ls="--")
+        ax.axhline(scenario.road.sag_end_m / 1000, color="w", lw=0.6, ls="--")
+        ax.set_title(title)
+        ax.set_xlabel("time [min]")
+    axes[0].set_ylabel("position [km]")
+    if mesh is not None:
+        fig.colorbar(mesh, ax=axes, pad=0.01).set_label("density [veh/km]")
+    fig.suptitle(f"{scenario.name}: cell densities at the analysis times (sag dashed)")
+    return fig
+
+
+def parameter_estimates(
+    params: pd.DataFrame, scenario: Scenario, truth: dict[str, float] | None = None
+) -> Figure:
+    """The three FD parameter estimates over time with ±2 sd bands; the values the loops show
+    (``truth``, e.g. metrics' ``fd_true``) as dashed lines."""
+    fig = Figure(figsize=(10, 7), layout="constrained")
+    axes = fig.subplots(3, 1, sharex=True)
+    labels = {
+        "v_fr_mps": "v_fr [m/s]",
+        "rho_cr_nor_veh_km": "ρ_cr,nor [veh/km]",
+        "rho_cr_sag_veh_km": "ρ_cr,sag [veh/km]",
+    }
+    t = params["t_s"].to_numpy() / 60.0
+    for ax, (col, label) in zip(axes, labels.items(), strict=True):
+        mean = params[col].to_numpy()
+        sd = params[f"{col}_sd"].to_numpy()
+        ax.plot(t, mean, color="C0", lw=1.2, label="estimate")
+        if np.isfinite(sd).any():
+            ax.fill_between(
+                t, mean - 2 * sd, mean + 2 * sd, color="C0", alpha=0.2, lw=0, label="±2 sd"
+            )
+        if truth is not None and truth.get(col) is not None:
+            ax.axhline(float(truth[col]), color="k", ls="--", lw=0.8, label="as the loops show")
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    axes[0].legend(loc="best", fontsize=8)
+    axes[-1].set_xlabel("time [min]")
+    fig.suptitle(f"{scenario.name}: FD parameter estimates ({scenario.estimation.method})")
+    return fig

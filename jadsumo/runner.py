@@ -11,11 +11,12 @@ from typing import Any
 import pandas as pd
 
 from jadsumo import __version__
+from jadsumo.assimilation import PeriodicEstimation, estimation_products
 from jadsumo.cosim import simulate
 from jadsumo.metrics import average_travel_time, insertion_delay
 from jadsumo.network import build_network, demand_arrivals
 from jadsumo.rundir import atomic_dir, write_json, write_parquet, write_toml
-from jadsumo.scenario import Scenario
+from jadsumo.scenario import Scenario, load_scenario
 from jadsumo.sumo import sumo_command
 
 
@@ -40,14 +41,22 @@ def run_scenario(scenario: Scenario, out: Path, *, progress: bool = True) -> dic
     with atomic_dir(out) as tmp:
         files = build_network(scenario, tmp / "net")
         command = sumo_command(scenario, files.net, files.routes, files.loops)
-        rec, stats, timings = simulate(scenario, files, command, progress=progress)
+        estimation = PeriodicEstimation(scenario)
+        rec, stats, timings = simulate(
+            scenario, files, command, progress=progress, estimation=estimation
+        )
         travel = rec.travel_times()
+        traj = rec.trajectory_table()
+        det = rec.detector_table()
+        estimates, params, est_metrics = estimation_products(estimation, traj, det)
         att, n_done = average_travel_time(travel)
         scheduled = pd.Series(
             demand_arrivals(scenario), index=[f"v{k:05d}" for k in range(files.n_vehicles)]
         )
-        write_parquet(rec.trajectory_table(), tmp / "trajectories.parquet")
-        write_parquet(rec.detector_table(), tmp / "detectors.parquet")
+        write_parquet(traj, tmp / "trajectories.parquet")
+        write_parquet(det, tmp / "detectors.parquet")
+        write_parquet(estimates, tmp / "estimates.parquet")
+        write_parquet(params, tmp / "parameters.parquet")
         write_parquet(travel, tmp / "travel_times.parquet")
         doc = scenario.to_dict()
         doc["provenance"] = provenance(command, tmp)
@@ -65,8 +74,39 @@ def run_scenario(scenario: Scenario, out: Path, *, progress: bool = True) -> dic
             "speed_commands": stats.speed_commands,
             "max_sync_error_m": stats.max_sync_error_m,
             "max_sync_error_mps": stats.max_sync_error_mps,
+            **est_metrics,
             "timings_s": timings.as_dict(),
             "wall_s": round(time.perf_counter() - wall0, 3),
         }
         write_json(metrics, tmp / "metrics.json")
     return metrics
+
+
+def estimate_run(
+    run_dir: Path, method: str, overrides: list[str], out: Path | None = None
+) -> tuple[Path, dict[str, Any]]:
+    """Re-run only the estimation over a finished run's recorded loop data.
+
+    The run's resolved scenario with ``estimation.method = method`` and the overrides; the
+    loop data are ``detectors.parquet`` exactly as fed during the run (noise included), so the
+    same settings reproduce the run's own estimates. Writes ``estimates.parquet``,
+    ``parameters.parquet``, ``scenario.toml`` and ``metrics.json`` into ``out`` (default
+    ``RUN_DIR/estimate-<method>``), atomically.
+    """
+    base = load_scenario(run_dir / "scenario.toml", [*overrides, f"estimation.method='{method}'"])
+    traj = pd.read_parquet(run_dir / "trajectories.parquet")
+    det = pd.read_parquet(run_dir / "detectors.parquet")
+    out = run_dir / f"estimate-{method}" if out is None else out
+    wall0 = time.perf_counter()
+    estimation = PeriodicEstimation(base)
+    estimation.feed(det)
+    estimates, params, metrics = estimation_products(estimation, traj, det)
+    metrics["wall_s"] = round(time.perf_counter() - wall0, 3)
+    with atomic_dir(out) as tmp:
+        write_parquet(estimates, tmp / "estimates.parquet")
+        write_parquet(params, tmp / "parameters.parquet")
+        doc = base.to_dict()
+        doc["provenance"] = {"jadsumo_version": __version__, "estimated_from": str(run_dir)}
+        write_toml(doc, tmp / "scenario.toml")
+        write_json(metrics, tmp / "metrics.json")
+    return out, metrics
