@@ -16,7 +16,6 @@ wall-time ratios of runs of the same repetition; vehicle-steps per second are re
 
 from __future__ import annotations
 
-import re
 import statistics
 import subprocess
 import tempfile
@@ -30,8 +29,8 @@ from jadsumo.scenario import Scenario
 from jadsumo.sumo import sumo_command
 
 
-def _plain_sumo(command: list[str]) -> tuple[float, float]:
-    """Wall time [s] and vehicle-steps of the plain ``sumo`` binary on ``command``."""
+def _plain_sumo(command: list[str]) -> float:
+    """Wall time [s] of the plain ``sumo`` binary on ``command``."""
     i = command.index("--duration-log.disable")
     cmd = [*command[:i], *command[i + 2 :], "--duration-log.statistics", "true"]
     t0 = time.perf_counter()
@@ -44,10 +43,7 @@ def _plain_sumo(command: list[str]) -> tuple[float, float]:
     wall = time.perf_counter() - t0
     if proc.returncode != 0:
         raise RuntimeError(f"plain sumo failed: {proc.stderr.strip()[-500:]}")
-    ups = re.search(r"UPS: ([0-9.]+)", proc.stdout)
-    dur = re.search(r"Duration: ([0-9.]+)s", proc.stdout)
-    veh_steps = float(ups.group(1)) * float(dur.group(1)) if ups and dur else float("nan")
-    return wall, veh_steps
+    return wall
 
 
 def _harness(scenario: Scenario, files: Any, command: list[str]) -> tuple[float, float, dict]:
@@ -74,12 +70,15 @@ def bench_step(base: Scenario, step_s: float, duration_s: float, repeat: int) ->
         rows: dict[str, list[tuple[float, float]]] = {"plain": [], "jadsumo": [], "idm": []}
         timings: list[dict] = []
         for _ in range(repeat):
-            rows["plain"].append(_plain_sumo(command))
+            wall_plain = _plain_sumo(command)
             wall, vs, tm = _harness(scen, files, command)
             rows["jadsumo"].append((wall, vs))
             timings.append(tm)
             wall, vs, _ = _harness(scen_idm, files, command)
             rows["idm"].append((wall, vs))
+            # the IDM-law harness drives the same traffic as plain SUMO vehicle for vehicle
+            # (tests/test_cosim.py), so its exact count is plain SUMO's too
+            rows["plain"].append((wall_plain, vs))
     ratio = [b[0] / a[0] for a, b in zip(rows["plain"], rows["jadsumo"], strict=True)]
     ratio_idm = [b[0] / a[0] for a, b in zip(rows["plain"], rows["idm"], strict=True)]
     per_vs = [
@@ -106,12 +105,15 @@ def bench_step(base: Scenario, step_s: float, duration_s: float, repeat: int) ->
 def run_bench(base: Scenario, steps: list[float], duration_s: float, repeat: int) -> dict[str, Any]:
     """All step sizes; ``ratio_median`` is the median wall ratio jadsumo/plain SUMO at the
     first step size (the worst one over all step sizes is ``ratio_median_worst``)."""
+    from jadsumo.estimation import bench_estimator
+
     results = [bench_step(base, s, duration_s, repeat) for s in steps]
     return {
         "scenario": base.name,
         "ratio_median": results[0]["ratio"]["median"],
         "ratio_median_worst": max(r["ratio"]["median"] for r in results),
         "results": results,
+        "estimator": bench_estimator(),
     }
 
 
@@ -139,5 +141,13 @@ def format_report(report: dict[str, Any]) -> str:
             ),
             f"    where jadsumo's time goes [s]: {r['jadsumo_timings_s']}",
         ]
+    e = report.get("estimator")
+    if e:
+        lines.append(
+            f"  estimator (EKF, {e['n_cells']} cells + 3 parameters): forecast "
+            f"{e['forecast_ms']:.3f} ms, analysis {e['analysis_ms']:.3f} ms, one "
+            f"{e['forecasts_per_period']}-forecast period {e['period_ms']:.3f} ms "
+            f"(dense F P F^T: {e['dense_period_ms']:.3f} ms)"
+        )
     lines.append(f"ratio_median = {report['ratio_median']:.3f}")
     return "\n".join(lines)

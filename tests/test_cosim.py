@@ -191,3 +191,15 @@ def test_cli_run_and_plot(tmp_path: Path, capsys: pytest.CaptureFixture[str]) ->
     assert (out / "time_space.png").stat().st_size > 10_000
     assert (out / "loop_speeds.png").stat().st_size > 5_000
     assert not any(p.name.startswith(".") for p in out.iterdir())
+
+
+def test_bench_json_reports_side_by_side_ratios(capsys: pytest.CaptureFixture[str]) -> None:
+    argv = ["bench", "--json", "--duration", "120", "--repeat", "2", "--steps", "0.1"]
+    assert main(argv) == 0
+    report = json.loads(capsys.readouterr().out)
+    r = report["results"][0]
+    assert report["ratio_median"] == r["ratio"]["median"] > 0
+    assert r["ratio"]["min"] <= r["ratio"]["median"] <= r["ratio"]["max"]
+    assert r["vehicle_steps"]["jadsumo"] > 1000
+    assert set(r["wall_s"]) == {"plain", "jadsumo", "idm"}
+    assert report["estimator"]["period_ms"] > 0
