@@ -95,6 +95,7 @@ class PeriodicEstimation:
         )
         self.forecasts_per_period = round(scenario.detectors.period_s / scenario.ctm.step_s)
         self.records: list[_Record] = []
+        self.last_inflow_vps = 0.0
         self.min_eig: float = np.inf  # smallest covariance eigenvalue seen at an analysis
         self.max_asym: float = 0.0  # largest |P - P^T| seen
 
@@ -103,6 +104,8 @@ class PeriodicEstimation:
         flow = veh_h_to_si(np.asarray(flow_veh_h, dtype=float))
         occ = pct_to_fraction(np.asarray(occupancy_pct, dtype=float))
         inflow = float(flow[0])
+        if np.isfinite(inflow):
+            self.last_inflow_vps = inflow  # persistence for the JAD prediction
         for _ in range(self.forecasts_per_period):
             self.estimator.forecast(inflow)
         y = np.concatenate([flow, occ])

@@ -30,11 +30,13 @@ from numpy.typing import NDArray
 from tqdm import tqdm
 
 from jadsumo.assimilation import PeriodicEstimation
-from jadsumo.network import NetworkFiles, loop_chainages, loop_ids, road_geometry
+from jadsumo.controller import JADController
+from jadsumo.kernel import advance_platoon
+from jadsumo.network import ABV_ID, NetworkFiles, loop_chainages, loop_ids, road_geometry
 from jadsumo.recorder import Recorder
 from jadsumo.scenario import Scenario
 from jadsumo.sumo import SumoSession
-from jadsumo.truth import DriverParams, grade, step_speeds
+from jadsumo.truth import DriverParams, grade
 
 FloatArray = NDArray[np.float64]
 
@@ -121,6 +123,7 @@ def simulate(
     record: bool = True,
     sumo_drives: bool = False,
     estimation: PeriodicEstimation | None = None,
+    jad: JADController | None = None,
 ) -> tuple[Recorder, RunStats, Timings]:
     """Run the co-simulation of ``scenario`` and return what it recorded.
 
@@ -134,12 +137,19 @@ def simulate(
             drive; used to check the harness against SUMO's IDM.
         estimation: fed with every loop period's data (as the loops report it, noise included)
             at the end of the period.
+        jad: the JAD controller: predicts after every analysis, commands the AbV every
+            control step.
     """
     dt = scenario.driver.step_s
     n_steps = round(scenario.duration_s / dt)
     every_traj = round(scenario.output.trajectory_period_s / dt)
     every_det = round(scenario.detectors.period_s / dt)
     every_sync = every_det  # compare the mirror with SUMO's state once per loop period
+    every_ctrl = round(scenario.jad.control_step_s / dt)
+    abv_on_road = False
+    abv_a: float | None = None  # the AbV's commanded acceleration, held over a control step
+    x_abv = 0.0
+    mode = "free"
     params = driver_params(scenario)
     road = road_geometry(scenario)
     geom = files.geometry
@@ -147,7 +157,7 @@ def simulate(
     # so interpolating this table is exact
     table_lane = geom.to_lane_pos(geom.shape_x)
     table_grade = grade(geom.shape_x, road)
-    length = params.length_m
+    is_idm = params.model == "idm"
     det_ids = loop_ids(scenario)
     rec = Recorder(scenario, loop_chainages(scenario), det_ids, record_trajectories=record)
     stats = RunStats()
@@ -170,29 +180,45 @@ def simulate(
             t0 = clock()
             n = len(plat.ids)
             if n and not sumo_drives:
-                gap = np.empty(n)
-                gap[0] = np.inf
-                np.subtract(plat.pos[:-1] - length, plat.pos[1:], out=gap[1:])
-                v_lead = np.empty(n)
-                v_lead[0] = np.nan
-                v_lead[1:] = plat.v[:-1]
-                g = np.interp(plat.pos, table_lane, table_grade)
-                v_new, plat.gc, plat.accel, n_clip = step_speeds(
-                    plat.v, gap, v_lead, g, plat.gc, params, dt
-                )
+                v_old = plat.v
+                v_new = np.empty(n)
+                plat.accel = np.empty(n)
+                idx = np.empty(n + 1, dtype=np.intp)
+                if jad is not None and abv_on_road:
+                    i = plat.ids.index(ABV_ID)
+                    p_abv, p_lead = plat.pos[i], (plat.pos[i - 1] if i else np.inf)
+                n_changed, n_clip, n_neg = advance_platoon(
+                    plat.pos, v_old, plat.gc, table_lane, table_grade, params.length_m,
+                    params.v_des_mps, params.alpha_mps2, params.beta_mps2, params.delta,
+                    params.s0_m, params.T_s, params.theta_mps2, params.lambda_per_s,
+                    is_idm, dt, plat.n_fresh, v_new, plat.accel, idx,
+                )  # fmt: skip
                 stats.safety_clips += n_clip
-                stats.collisions += int(np.count_nonzero(gap[1:] < 0.0))
+                stats.collisions += n_neg
                 stats.vehicle_steps += n
-                changed = v_new != plat.v
+                if jad is not None and abv_on_road:
+                    if k % every_ctrl == 0:
+                        x_abv = float(geom.to_chainage(p_abv))
+                        a_ctrl, mode = jad.acceleration(k * dt, x_abv, v_old[i], plat.accel[i])
+                        abv_a = a_ctrl if mode in ("slow-in", "hold") else None
+                    if abv_a is not None:
+                        # the controller's command, still under the truth model's safety clip
+                        gap_abv = p_lead - params.length_m - p_abv
+                        v_cmd = min(max(0.0, v_old[i] + abv_a * dt), max(0.0, gap_abv / dt))
+                        v_new[i] = v_cmd
+                        plat.accel[i] = (v_cmd - v_old[i]) / dt
+                        plat.pos[i] = p_abv + v_cmd * dt
+                        idx[n_changed] = i  # (sent twice at worst: harmless)
+                        n_changed += 1
+                    if k % every_ctrl == 0:
+                        v_rec = np.nan if abv_a is None else v_new[i]
+                        jad.record(k * dt, x_abv, v_old[i], v_rec, mode)
                 if plat.n_fresh:
                     sim.take_control(plat.ids[n - plat.n_fresh :])
-                    changed[n - plat.n_fresh :] = True
                     plat.n_fresh = 0
-                idx = np.flatnonzero(changed)
                 t1 = clock()
-                sim.set_speeds(plat.ids, idx, v_new)
-                stats.speed_commands += len(idx)
-                plat.pos += v_new * dt
+                sim.set_speeds(plat.ids, idx[:n_changed], v_new)
+                stats.speed_commands += n_changed
                 plat.v = v_new
                 t2 = clock()
                 tm.model += t1 - t0
@@ -207,12 +233,16 @@ def simulate(
             if arrived:
                 plat.drop_front(arrived)
                 rec.arrivals(arrived, t_now)
+                if ABV_ID in arrived:
+                    abv_on_road = False
             departed = sim.departed()
             if departed:
                 pos = sim.lane_positions(departed)
                 g0 = np.interp(pos, table_lane, table_grade)
                 plat.append(departed, pos, sim.speeds(departed), g0)
                 rec.departures(departed, t_now)
+                if ABV_ID in departed:
+                    abv_on_road = True
             stats.sumo_collisions += sim.colliding_count()
             t4 = clock()
             tm.bookkeeping += t4 - t3
@@ -235,6 +265,11 @@ def simulate(
                 if estimation is not None:
                     t5 = clock()
                     estimation.period(t_now, flow_fed, occ_fed)
+                    if jad is not None:
+                        x = None
+                        if abv_on_road:
+                            x = float(geom.to_chainage(plat.pos[plat.ids.index(ABV_ID)]))
+                        jad.on_period(t_now, x)
                     tm.estimation += clock() - t5
             tm.sample += clock() - t4
             if (k + 1) % 100 == 0:

@@ -228,14 +228,28 @@ def demand_arrivals(scenario: Scenario) -> NDArray[np.float64]:
     return arrival_times(d.time_s, d.flow_veh_h, scenario.duration_s, d.arrivals, rng)
 
 
+ABV_ID = "abv"
+ABV_TYPE = "abv"
+ABV_COLOR = "0.6,0,0.8"  # purple, as the paper's Fig. 5
+
+
 def write_routes(scenario: Scenario, out_dir: Path) -> tuple[Path, int]:
-    """Vehicles at the stochastic arrival times, ``departSpeed="desired"``; returns (path, n)."""
+    """Vehicles at the stochastic arrival times, ``departSpeed="desired"``, plus the AbV (own
+    type and colour, same driver parameters) when ``jad.abv``; returns (path, n traffic)."""
     times = demand_arrivals(scenario)
-    rows = [vtype_xml(scenario), f'    <route id="r" edges="{EDGE_ID}"/>']
+    rows = [vtype_xml(scenario)]
+    if scenario.jad.abv:
+        rows.append(vtype_xml(scenario, ABV_TYPE, ABV_COLOR))
+    rows.append(f'    <route id="r" edges="{EDGE_ID}"/>')
+    vehicles = [(float(t), f"v{k:05d}", CAR_TYPE) for k, t in enumerate(times)]
+    if scenario.jad.abv:
+        # departures must be sorted; the AbV goes after traffic scheduled at the same time
+        vehicles.append((scenario.jad.abv_depart_s, ABV_ID, ABV_TYPE))
+        vehicles.sort(key=lambda r: (round(r[0], 2), r[2] == ABV_TYPE))
     rows += [
-        f'    <vehicle id="v{k:05d}" type="{CAR_TYPE}" route="r" depart="{t:.2f}" '
+        f'    <vehicle id="{vid}" type="{vt}" route="r" depart="{t:.2f}" '
         'departLane="0" departPos="base" departSpeed="desired"/>'
-        for k, t in enumerate(times)
+        for t, vid, vt in vehicles
     ]
     path = out_dir / "sag.rou.xml"
     path.write_text(

@@ -9,6 +9,7 @@ import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
 
+from jadsumo.network import ABV_ID
 from jadsumo.scenario import Scenario
 
 FloatArray = NDArray[np.float64]
@@ -99,7 +100,7 @@ class Recorder:
                 "pos_m": np.concatenate([p for _, _, p, _, _ in self._traj]),
                 "speed_mps": np.concatenate([v for _, _, _, v, _ in self._traj]),
                 "accel_mps2": np.concatenate([a for *_, a in self._traj]),
-                "is_abv": np.zeros(len(ids), dtype=bool),
+                "is_abv": np.array([v == ABV_ID for v in ids], dtype=bool),
             }
         )
 

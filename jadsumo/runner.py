@@ -8,13 +8,16 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pandas as pd
 
 from jadsumo import __version__
 from jadsumo.assimilation import PeriodicEstimation, estimation_products
+from jadsumo.controller import JADController
 from jadsumo.cosim import simulate
+from jadsumo.jad import OUTCOME_TOLERANCE_S, classify_outcome
 from jadsumo.metrics import average_travel_time, insertion_delay
-from jadsumo.network import build_network, demand_arrivals
+from jadsumo.network import ABV_ID, build_network, demand_arrivals
 from jadsumo.rundir import atomic_dir, write_json, write_parquet, write_toml
 from jadsumo.scenario import Scenario, load_scenario
 from jadsumo.sumo import sumo_command
@@ -35,51 +38,130 @@ def provenance(command: list[str], run_dir: Path) -> dict[str, Any]:
 def run_scenario(scenario: Scenario, out: Path, *, progress: bool = True) -> dict[str, Any]:
     """Run ``scenario`` into the run directory ``out``; returns the metrics.
 
-    The directory is written atomically: if anything fails, nothing is left behind.
+    A JAD run (``jad.enabled``) is paired with its no-JAD twin (``jad.twin``): the same scenario
+    with the controller off, run first into ``out/twin/``; its AbV gives the true absorbing end
+    time. The directory is written atomically: if anything fails, nothing is left behind.
     """
-    wall0 = time.perf_counter()
     with atomic_dir(out) as tmp:
-        files = build_network(scenario, tmp / "net")
-        command = sumo_command(scenario, files.net, files.routes, files.loops)
-        estimation = PeriodicEstimation(scenario)
-        rec, stats, timings = simulate(
-            scenario, files, command, progress=progress, estimation=estimation
-        )
-        travel = rec.travel_times()
-        traj = rec.trajectory_table()
-        det = rec.detector_table()
-        estimates, params, est_metrics = estimation_products(estimation, traj, det)
-        att, n_done = average_travel_time(travel)
-        scheduled = pd.Series(
-            demand_arrivals(scenario), index=[f"v{k:05d}" for k in range(files.n_vehicles)]
-        )
-        write_parquet(traj, tmp / "trajectories.parquet")
-        write_parquet(det, tmp / "detectors.parquet")
-        write_parquet(estimates, tmp / "estimates.parquet")
-        write_parquet(params, tmp / "parameters.parquet")
-        write_parquet(travel, tmp / "travel_times.parquet")
-        doc = scenario.to_dict()
-        doc["provenance"] = provenance(command, tmp)
-        write_toml(doc, tmp / "scenario.toml")
-        metrics: dict[str, Any] = {
-            "att_s": None if math.isnan(att) else round(att, 6),
-            "n_vehicles": n_done,
-            "n_inserted": len(travel),
-            "n_not_inserted": files.n_vehicles - len(travel),
-            "max_insertion_delay_s": round(insertion_delay(travel, scheduled), 6),
-            "collisions": stats.collisions,
-            "sumo_collisions": stats.sumo_collisions,
-            "safety_clips": stats.safety_clips,
-            "vehicle_steps": stats.vehicle_steps,
-            "speed_commands": stats.speed_commands,
-            "max_sync_error_m": stats.max_sync_error_m,
-            "max_sync_error_mps": stats.max_sync_error_mps,
-            **est_metrics,
-            "timings_s": timings.as_dict(),
-            "wall_s": round(time.perf_counter() - wall0, 3),
-        }
-        write_json(metrics, tmp / "metrics.json")
+        twin_metrics = None
+        if scenario.jad.enabled and scenario.jad.twin:
+            twin = scenario.replace({"jad.enabled": False})
+            (tmp / "twin").mkdir()
+            twin_metrics = _execute(twin, tmp / "twin", progress)
+        metrics = _execute(scenario, tmp, progress)
+        if twin_metrics is not None:
+            metrics.update(jad_metrics(scenario, tmp, tmp / "twin"))
+            write_json(metrics, tmp / "metrics.json")
     return metrics
+
+
+def _execute(scenario: Scenario, tmp: Path, progress: bool) -> dict[str, Any]:
+    """One simulation with its estimator (and controller), all files written into ``tmp``."""
+    wall0 = time.perf_counter()
+    files = build_network(scenario, tmp / "net")
+    command = sumo_command(scenario, files.net, files.routes, files.loops)
+    estimation = PeriodicEstimation(scenario)
+    jad = JADController(scenario, estimation) if scenario.jad.enabled else None
+    rec, stats, timings = simulate(
+        scenario, files, command, progress=progress, estimation=estimation, jad=jad
+    )
+    travel = rec.travel_times()
+    traj = rec.trajectory_table()
+    det = rec.detector_table()
+    estimates, params, est_metrics = estimation_products(estimation, traj, det)
+    att, n_done = average_travel_time(travel)
+    scheduled = pd.Series(
+        demand_arrivals(scenario), index=[f"v{k:05d}" for k in range(files.n_vehicles)]
+    )
+    write_parquet(traj, tmp / "trajectories.parquet")
+    write_parquet(det, tmp / "detectors.parquet")
+    write_parquet(estimates, tmp / "estimates.parquet")
+    write_parquet(params, tmp / "parameters.parquet")
+    write_parquet(travel, tmp / "travel_times.parquet")
+    if jad is not None:
+        write_parquet(jad.predictions_table(), tmp / "predictions.parquet")
+        write_parquet(jad.abv_table(), tmp / "abv.parquet")
+    doc = scenario.to_dict()
+    doc["provenance"] = provenance(command, tmp)
+    write_toml(doc, tmp / "scenario.toml")
+    n_loaded = files.n_vehicles + (1 if scenario.jad.abv else 0)
+    metrics: dict[str, Any] = {
+        "att_s": None if math.isnan(att) else round(att, 6),
+        "n_vehicles": n_done,
+        "n_inserted": len(travel),
+        "n_not_inserted": n_loaded - len(travel),
+        "max_insertion_delay_s": round(insertion_delay(travel, scheduled), 6),
+        "collisions": stats.collisions,
+        "sumo_collisions": stats.sumo_collisions,
+        "safety_clips": stats.safety_clips,
+        "vehicle_steps": stats.vehicle_steps,
+        "speed_commands": stats.speed_commands,
+        "max_sync_error_m": stats.max_sync_error_m,
+        "max_sync_error_mps": stats.max_sync_error_mps,
+        **est_metrics,
+        "jad_warnings": [] if jad is None else jad.warnings,
+        "timings_s": timings.as_dict(),
+        "wall_s": round(time.perf_counter() - wall0, 3),
+    }
+    write_json(metrics, tmp / "metrics.json")
+    return metrics
+
+
+def _crossing_time(traj: pd.DataFrame, vehicle: str, x: float) -> float | None:
+    """When ``vehicle``'s front reaches chainage x (linear between samples), or None."""
+    tr = traj[traj["vehicle"] == vehicle].sort_values("t_s")
+    p = tr["pos_m"].to_numpy()
+    t = tr["t_s"].to_numpy()
+    hit = np.flatnonzero((p[:-1] < x) & (p[1:] >= x))
+    if hit.size == 0:
+        return None
+    i = int(hit[0])
+    return float(t[i] + (x - p[i]) / (p[i + 1] - p[i]) * (t[i + 1] - t[i]))
+
+
+def jad_metrics(scenario: Scenario, run: Path, twin: Path) -> dict[str, Any]:
+    """Control outcome of a JAD run against its no-JAD twin.
+
+    ``t_ep_true_s``: when the uncontrolled AbV (twin) reaches p_ep; ``arrival_s``: when the
+    controlled one does; ``arrival_error_s`` = arrival − true end time; ``outcome``: ``over``
+    if the AbV arrived more than ``OUTCOME_TOLERANCE_S`` late (a gap left behind the jam),
+    ``under`` if it ran into the jam — on a single lane it cannot arrive early, so this is
+    detected as its speed between p_jst and p_ep dropping below ``jad.v_si_min_mps``, lower
+    than slow-in ever commands (``abv_min_speed_mps``) — else ``proper``; ``t_ep_final_s``:
+    the last prediction made before the AbV arrived; ``delta_att_s`` = ATT_nj − ATT_j over the
+    vehicles that completed the road in both runs.
+    """
+    p_ep = scenario.jad.p_ep_m
+    traj_j = pd.read_parquet(run / "trajectories.parquet", columns=["t_s", "vehicle", "pos_m"])
+    traj_n = pd.read_parquet(twin / "trajectories.parquet", columns=["t_s", "vehicle", "pos_m"])
+    t_true = _crossing_time(traj_n, ABV_ID, p_ep)
+    t_arr = _crossing_time(traj_j, ABV_ID, p_ep)
+    tr = pd.read_parquet(run / "trajectories.parquet", columns=["vehicle", "pos_m", "speed_mps"])
+    on = tr[(tr["vehicle"] == ABV_ID) & tr["pos_m"].between(scenario.jad.p_jst_m, p_ep)]
+    v_min = float(on["speed_mps"].min()) if len(on) else None
+    pred = pd.read_parquet(run / "predictions.parquet")
+    before = pred[(pred["t_s"] <= (t_arr if t_arr is not None else np.inf))]["t_ep_s"].dropna()
+    t_final = float(before.iloc[-1]) if len(before) else None
+    tj = pd.read_parquet(run / "travel_times.parquet").set_index("vehicle")["travel_time_s"]
+    tn = pd.read_parquet(twin / "travel_times.parquet").set_index("vehicle")["travel_time_s"]
+    both = pd.concat([tj, tn], axis=1, keys=["j", "nj"]).dropna()
+    err = None if t_true is None or t_arr is None else t_arr - t_true
+    outcome = "none" if t_true is None or t_arr is None else classify_outcome(t_arr, t_true)
+    if outcome != "over" and v_min is not None and v_min < scenario.jad.v_si_min_mps:
+        # on one lane the AbV cannot pass the vehicles ahead, so running into the jam does not
+        # make it arrive early at p_ep: it shows as braking below anything slow-in commands
+        outcome = "under"
+    return {
+        "t_ep_true_s": t_true,
+        "t_ep_final_s": t_final,
+        "arrival_s": t_arr,
+        "arrival_error_s": err,
+        "outcome": outcome,
+        "outcome_tolerance_s": OUTCOME_TOLERANCE_S,
+        "abv_min_speed_mps": v_min,
+        "delta_att_s": float(both["nj"].mean() - both["j"].mean()) if len(both) else None,
+        "delta_att_vehicles": len(both),
+    }
 
 
 def estimate_run(

@@ -126,9 +126,15 @@ class Estimation:
 
 @dataclass(frozen=True)
 class JAD:
-    """Jam-absorption driving (paper eqs. 13-21)."""
+    """Jam-absorption driving (paper eqs. 13-21).
+
+    ``abv`` puts the absorbing vehicle on the road (departing at ``abv_depart_s``, driving by
+    IDM+ unless ``enabled``); ``enabled`` lets the controller drive it. A JAD run is paired with
+    its no-JAD twin (same scenario with ``enabled = false``) for the true absorbing end time.
+    """
 
     enabled: bool = False
+    abv: bool = False
     abv_depart_s: float = 2400.0
     p_jst_m: float = 0.0
     p_jen_m: float = 8900.0
@@ -137,6 +143,8 @@ class JAD:
     a_si_max_mps2: float = 1.0
     v_si_min_mps: float = 5.0
     control_step_s: float = 0.1
+    horizon_s: float = 1800.0  # how far ahead the CTM is run for the shadow trajectory
+    twin: bool = True  # also run the no-JAD twin (for t_ep_true, outcome, delta_att)
 
 
 @dataclass(frozen=True)
@@ -559,7 +567,7 @@ def validate(s: Scenario) -> None:
         _positive(f"estimation.{name}", getattr(e, name))
 
     j = s.jad
-    if not 0.0 <= j.abv_depart_s < (s.duration_s if j.enabled else math.inf):
+    if not 0.0 <= j.abv_depart_s < (s.duration_s if j.abv else math.inf):
         _fail("jad.abv_depart_s", j.abv_depart_s, f"must be in [0, duration_s = {s.duration_s:g})")
     if not 0.0 <= j.p_jst_m < j.p_jen_m:
         _fail("jad.p_jst_m", j.p_jst_m, f"must be in [0, jad.p_jen_m = {j.p_jen_m:g})")
@@ -575,8 +583,9 @@ def validate(s: Scenario) -> None:
     _positive("jad.v_si_min_mps", j.v_si_min_mps, dr.v_des_mps)
     _positive("jad.control_step_s", j.control_step_s, det.period_s)
     _multiple("jad.control_step_s", j.control_step_s, "driver.step_s", dt)
-    if j.enabled:
-        _fail("jad.enabled", True, "JAD control is not available in this version; set false")
+    if j.enabled and not j.abv:
+        _fail("jad.enabled", True, "needs jad.abv = true (there is no vehicle to control)")
+    _positive("jad.horizon_s", j.horizon_s, 86400.0)
 
     _positive("output.trajectory_period_s", s.output.trajectory_period_s, s.duration_s)
     _multiple("output.trajectory_period_s", s.output.trajectory_period_s, "driver.step_s", dt)

@@ -126,19 +126,24 @@ def test_same_scenario_and_seed_give_identical_files(tmp_path: Path) -> None:
 
 
 def test_collision_counter_can_fail(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    """A law that ignores the leader while the front vehicle brakes to a stop collides, and
-    the run counts it (the counters are not checks that cannot fail)."""
-    real = jadsumo.cosim.step_speeds
+    """A law that ignores the leader (everyone at v_des) while the front vehicle brakes to a stop
+    collides, and the run counts it (the counters are not checks that cannot fail)."""
+    real = jadsumo.cosim.advance_platoon
     calls = [0]
 
-    def blind(v, gap, v_leader, g, gc, p, dt):  # type: ignore[no-untyped-def]
-        v_next, gc_next, a, n = real(v, np.full_like(gap, np.inf), v_leader, g, gc, p, dt)
+    def blind(pos, v, gc, *args):  # type: ignore[no-untyped-def]
+        dt, v_new, changed = args[12], args[14], args[16]
+        p_old = pos.copy()
+        _, n_clip, n_neg = real(pos, v, gc, *args)
         calls[0] += 1
+        v_new[:] = 27.0
         if calls[0] * dt > 100.0:  # the front vehicle (then near 2.7 km) stops
-            v_next[0] = max(0.0, v[0] - 3.0 * dt)
-        return v_next, gc_next, a, n
+            v_new[0] = max(0.0, v[0] - 3.0 * dt)
+        pos[:] = p_old + v_new * dt
+        changed[: len(pos)] = np.arange(len(pos))
+        return len(pos), n_clip, n_neg
 
-    monkeypatch.setattr(jadsumo.cosim, "step_speeds", blind)
+    monkeypatch.setattr(jadsumo.cosim, "advance_platoon", blind)
     s = load_scenario(
         "default", ["duration_s=600", "demand.time_s=[0.0]", "demand.flow_veh_h=[2400.0]"]
     )

@@ -129,7 +129,12 @@ BAD: list[tuple[list[str], str]] = [
     (["jad.p_ep_m=10500"], "jad.p_ep_m = 10500.0"),
     (["jad.a_si_min_mps2=1"], "jad.a_si_min_mps2 = 1.0: must be in [-10, 0)"),
     (["jad.enabled=1"], "jad.enabled: expected true or false"),
-    (["jad.enabled=true"], "jad.enabled = True: JAD control is not available in this version"),
+    (["jad.enabled=true"], "jad.enabled = True: needs jad.abv = true"),
+    (["jad.horizon_s=0"], "jad.horizon_s = 0.0: must be in (0, 86400]"),
+    (
+        ["jad.abv=true", "jad.abv_depart_s=8000"],
+        "jad.abv_depart_s = 8000.0: must be in [0, duration_s = 7200)",
+    ),
     (
         ["output.trajectory_period_s=0.15"],
         "output.trajectory_period_s = 0.15: must be a positive integer multiple of driver.step_s",
