@@ -128,8 +128,17 @@ def cmd_plot(args: argparse.Namespace) -> int:
     scenario = load_scenario(run_dir / "scenario.toml")
     traj = pd.read_parquet(run_dir / "trajectories.parquet")
     det = pd.read_parquet(run_dir / "detectors.parquet")
+    pred = (
+        pd.read_parquet(run_dir / "predictions.parquet")
+        if (run_dir / "predictions.parquet").is_file()
+        else None
+    )
+    twin_file = run_dir / "twin" / "trajectories.parquet"
+    twin = pd.read_parquet(twin_file) if twin_file.is_file() else None
     figures = {
-        "time_space.png": time_space_diagram(traj, scenario, loop_chainages(scenario)),
+        "time_space.png": time_space_diagram(
+            traj, scenario, loop_chainages(scenario), predictions=pred, twin_traj=twin
+        ),
         "loop_speeds.png": loop_speed_heatmap(det, scenario),
     }
     if (run_dir / "estimates.parquet").is_file() and (run_dir / "parameters.parquet").is_file():

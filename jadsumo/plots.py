@@ -21,6 +21,8 @@ def time_space_diagram(
     ax: Axes | None = None,
     every_nth_vehicle: int = 1,
     v_max: float | None = None,
+    predictions: pd.DataFrame | None = None,
+    twin_traj: pd.DataFrame | None = None,
 ) -> Figure:
     """Trajectories in the time-space plane coloured by speed [m/s] (paper Fig. 5 style).
 
@@ -34,6 +36,9 @@ def time_space_diagram(
         ax: draw into this Axes instead of a new figure.
         every_nth_vehicle: thin out the vehicles for very dense runs.
         v_max: top of the colour scale [m/s] (default: the driver's v_des).
+        predictions: ``predictions.parquet`` of a JAD run: the carried shadow positions and
+            the predicted absorbing end points (t_ep at p_ep) are drawn.
+        twin_traj: the no-JAD twin's trajectories: its (uncontrolled) AbV is drawn dashed.
     """
     if ax is None:
         fig = Figure(figsize=(10, 5.5), layout="constrained")
@@ -78,6 +83,35 @@ def time_space_diagram(
     if loop_pos_m is not None:
         for p in np.asarray(loop_pos_m, dtype=float):
             ax.axhline(p / 1000, color="k", lw=0.3, alpha=0.5)
+    tracks: list[tuple[pd.DataFrame | None, str, str]] = [
+        (traj, "-", "AbV"),
+        (twin_traj, "--", "AbV without JAD (twin)"),
+    ]
+    for tdf, style, label in tracks:
+        if tdf is not None and "is_abv" in tdf and tdf["is_abv"].any():
+            a = tdf[tdf["is_abv"]].sort_values("t_s")
+            ax.plot(a.t_s / 60, a.pos_m / 1000, style, color="magenta", lw=1.8, label=label)
+    if predictions is not None and not predictions.empty:
+        ax.plot(
+            predictions.t_s / 60,
+            predictions.shadow_pos_m / 1000,
+            ".",
+            color="k",
+            ms=4,
+            label="shadow (carried)",
+        )
+        ok = predictions.t_ep_s.notna()
+        ax.plot(
+            predictions.t_ep_s[ok] / 60,
+            np.full(int(ok.sum()), scenario.jad.p_ep_m / 1000),
+            "x",
+            color="k",
+            ms=6,
+            label="predicted end point (t_ep, p_ep)",
+        )
+        ax.axhline(scenario.jad.p_ep_m / 1000, color="magenta", lw=0.6, ls=":")
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(loc="lower right", fontsize=8)
     ax.set_xlim(0, scenario.duration_s / 60)
     ax.set_ylim(0, road.length_m / 1000)
     ax.set_xlabel("time [min]")
