@@ -31,6 +31,7 @@ from tqdm import tqdm
 
 from jadsumo.assimilation import PeriodicEstimation
 from jadsumo.controller import JADController
+from jadsumo.fuel import vt_micro_rate_scalar
 from jadsumo.kernel import advance_platoon
 from jadsumo.network import ABV_ID, NetworkFiles, loop_chainages, loop_ids, road_geometry
 from jadsumo.recorder import Recorder
@@ -72,24 +73,20 @@ class Platoon:
     v: FloatArray = field(default_factory=lambda: np.empty(0))
     gc: FloatArray = field(default_factory=lambda: np.empty(0))  # compensated gradient (eq. 6)
     accel: FloatArray = field(default_factory=lambda: np.empty(0))  # over the last step
+    fuel: FloatArray = field(default_factory=lambda: np.empty(0))  # VT-Micro so far [ml]
     n_fresh: int = 0  # vehicles at the back not yet under external control
 
-    def drop_front(self, arrived: tuple[str, ...]) -> None:
-        k = len(arrived)
-        if self.ids[:k] != list(arrived) and set(self.ids[:k]) != set(arrived):
-            # not the front vehicles: never expected on one lane, handled anyway
-            keep = np.array([i not in set(arrived) for i in self.ids])
-            self.ids = [i for i, kp in zip(self.ids, keep, strict=True) if kp]
-            self.pos, self.v, self.gc, self.accel = (
-                a[keep] for a in (self.pos, self.v, self.gc, self.accel)
-            )
-            self.n_fresh = min(self.n_fresh, len(self.ids))
-            return
-        del self.ids[:k]
-        self.pos, self.v, self.gc, self.accel = (
-            a[k:] for a in (self.pos, self.v, self.gc, self.accel)
+    def drop_front(self, arrived: tuple[str, ...]) -> dict[str, float]:
+        """Remove the arrived vehicles; returns their accumulated fuel [ml]."""
+        gone = set(arrived)  # on one lane always the front vehicles; not assumed here
+        keep = np.array([i not in gone for i in self.ids])
+        fuel = {v: float(f) for v, f, kp in zip(self.ids, self.fuel, keep, strict=True) if not kp}
+        self.ids = [i for i in self.ids if i not in gone]
+        self.pos, self.v, self.gc, self.accel, self.fuel = (
+            a[keep] for a in (self.pos, self.v, self.gc, self.accel, self.fuel)
         )
         self.n_fresh = min(self.n_fresh, len(self.ids))
+        return fuel
 
     def append(self, ids: tuple[str, ...], pos: FloatArray, v: FloatArray, gc: FloatArray) -> None:
         order = np.argsort(-pos, kind="stable")  # several in one step: front first
@@ -98,6 +95,7 @@ class Platoon:
         self.v = np.concatenate((self.v, v[order]))
         self.gc = np.concatenate((self.gc, gc[order]))
         self.accel = np.concatenate((self.accel, np.zeros(len(ids))))
+        self.fuel = np.concatenate((self.fuel, np.zeros(len(ids))))
         self.n_fresh += len(ids)
 
 
@@ -187,11 +185,12 @@ def simulate(
                 if jad is not None and abv_on_road:
                     i = plat.ids.index(ABV_ID)
                     p_abv, p_lead = plat.pos[i], (plat.pos[i - 1] if i else np.inf)
+                    fuel_abv = plat.fuel[i]
                 n_changed, n_clip, n_neg = advance_platoon(
                     plat.pos, v_old, plat.gc, table_lane, table_grade, params.length_m,
                     params.v_des_mps, params.alpha_mps2, params.beta_mps2, params.delta,
                     params.s0_m, params.T_s, params.theta_mps2, params.lambda_per_s,
-                    is_idm, dt, plat.n_fresh, v_new, plat.accel, idx,
+                    is_idm, dt, plat.n_fresh, v_new, plat.accel, idx, plat.fuel,
                 )  # fmt: skip
                 stats.safety_clips += n_clip
                 stats.collisions += n_neg
@@ -208,6 +207,9 @@ def simulate(
                         v_new[i] = v_cmd
                         plat.accel[i] = (v_cmd - v_old[i]) / dt
                         plat.pos[i] = p_abv + v_cmd * dt
+                        plat.fuel[i] = (
+                            fuel_abv + vt_micro_rate_scalar(v_old[i], plat.accel[i]) * dt * 1000.0
+                        )
                         idx[n_changed] = i  # (sent twice at worst: harmless)
                         n_changed += 1
                     if k % every_ctrl == 0:
@@ -231,8 +233,7 @@ def simulate(
             t_now = (k + 1) * dt
             arrived = sim.arrived()
             if arrived:
-                plat.drop_front(arrived)
-                rec.arrivals(arrived, t_now)
+                rec.arrivals(arrived, t_now, plat.drop_front(arrived))
                 if ABV_ID in arrived:
                     abv_on_road = False
             departed = sim.departed()

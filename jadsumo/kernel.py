@@ -4,7 +4,8 @@
 ~40 small numpy calls per step: gaps and leader speeds from the mirrored positions, the grade
 at each vehicle (``np.interp`` on the lane-position table), :func:`jadsumo.truth.step_speeds`
 (paper eqs. 2-6 with the safety clip), the collision count, the list of speeds to send to
-SUMO, and the Euler position update.
+SUMO, the Euler position update, and each vehicle's VT-Micro fuel for the step
+(:func:`jadsumo.fuel.vt_micro_rate_scalar`, accumulated into ``fuel_ml``).
 
 Bit-for-bit equality with the numpy path. The kernel repeats the floating-point operations of
 :func:`jadsumo.truth.step_speeds` and its private helpers in the same order on the same
@@ -25,8 +26,14 @@ output is IEEE-identical to it. Points that needed care:
   speed in ~1 of 10^5 vehicle-steps. There the kernel agrees with ``truth.step_speeds`` to
   within rounding, and bit for bit with it evaluated with the C library's ``pow``.
 
+The fuel is not part of the bit-for-bit contract: it agrees with the numpy
+:func:`jadsumo.fuel.vt_micro_rate` to < 1e-14 relative (FMA contraction inside the fuel
+polynomial only, the C library's ``exp``). Computing it changes no other output.
+
 The first call compiles the kernel (a few seconds); ``cache=True`` stores the machine code in
-``jadsumo/__pycache__`` (or ``$NUMBA_CACHE_DIR``), so later processes only load it.
+``jadsumo/__pycache__`` (or ``$NUMBA_CACHE_DIR``), so later processes only load it. numba keys
+that cache on this file only: after editing :mod:`jadsumo.fuel`, touch this file (or clear the
+cache) so that the kernel is recompiled with the new fuel model.
 """
 
 from __future__ import annotations
@@ -37,6 +44,8 @@ from typing import Any, TypeVar, cast
 import numba
 import numpy as np
 from numpy.typing import NDArray
+
+from jadsumo.fuel import vt_micro_rate_scalar
 
 __all__ = ["advance_platoon"]
 
@@ -104,6 +113,7 @@ def advance_platoon(
     v_new_out: NDArray[np.float64],
     accel_out: NDArray[np.float64],
     changed_idx_out: NDArray[np.intp],
+    fuel_ml: NDArray[np.float64],
 ) -> tuple[int, int, int]:
     """One truth step for a platoon ordered front (index 0) to back, in place.
 
@@ -115,6 +125,7 @@ def advance_platoon(
         n_negative_gaps = count(gap[1:] < 0)
         changed = flatnonzero((v_new != v) | (index >= n - n_fresh))
         pos += v_new * dt
+        fuel_ml += fuel.vt_micro_rate(v, accel) * dt * 1000
 
     (see the module docstring for δ not in {1, 2, 4}).
 
@@ -142,6 +153,13 @@ def advance_platoon(
         accel_out: Output, realised accelerations (v_new - v)/dt [m/s²]; length >= n.
         changed_idx_out: Output, int64, length >= n; ``[:n_changed]`` receives the indices
             (ascending) of the speeds to send to SUMO.
+        fuel_ml: In/out, cumulative fuel per vehicle [ml]; length >= n. Each vehicle's
+            VT-Micro fuel for this step is added in place:
+            ``vt_micro_rate_scalar(v, accel) * dt * 1000`` with ``v`` = v(t), the speed at the
+            START of the step, and ``accel`` = (v(t + dt) - v(t)) / dt, the value written to
+            ``accel_out`` (rectangle rule, :func:`jadsumo.fuel.fuel_ml`). Equal to the numpy
+            :func:`jadsumo.fuel.vt_micro_rate` to < 1e-14 relative. Must not alias any other
+            array argument.
 
     Returns:
         ``(n_changed, n_clipped, n_negative_gaps)``: entries written to ``changed_idx_out``,
@@ -150,7 +168,7 @@ def advance_platoon(
 
     Raises:
         ValueError: If ``dt <= 0``, the table is empty or its two arrays differ in length, or
-            an array is shorter than ``pos``.
+            an array (``fuel_ml`` included) is shorter than ``pos``.
     """
     n = pos.shape[0]
     if not dt > 0.0:
@@ -163,8 +181,9 @@ def advance_platoon(
         or v_new_out.shape[0] < n
         or accel_out.shape[0] < n
         or changed_idx_out.shape[0] < n
+        or fuel_ml.shape[0] < n
     ):
-        raise ValueError("v, gc and the output arrays must be at least as long as pos")
+        raise ValueError("v, gc, fuel_ml and the output arrays must be at least as long as pos")
 
     # scalar factors, formed exactly as truth.step_speeds and its helpers form them
     inv_dt = 1.0 / dt
@@ -175,6 +194,7 @@ def advance_platoon(
     lam_dt = lam * dt
     first_forced = n - min(max(n_fresh, 0), n)
     last = table_lane.shape[0] - 1
+    v_start = np.empty(n)  # v(t) [m/s], kept for the fuel loop (v_new_out may alias v)
 
     n_changed = 0
     n_clipped = 0
@@ -257,7 +277,9 @@ def advance_platoon(
         if v_next < v_raw:
             n_clipped += 1
 
-        accel_out[i] = (v_next - v_i) * inv_dt
+        a_i = (v_next - v_i) * inv_dt
+        accel_out[i] = a_i
+        v_start[i] = v_i
         gc[i] = gc_next
         if v_next != v_i or i >= first_forced:
             changed_idx_out[n_changed] = i
@@ -266,4 +288,9 @@ def advance_platoon(
         pos[i] = p_i + v_next * dt
         pos_lead = p_i
         v_lead = v_i
+    # fuel in a loop of its own: the call to the C library's exp inside the loop above makes
+    # the compiler save and restore every live float register (all caller-saved) around it,
+    # and the branch on the sign of a mispredicts there: twice the cost
+    for i in range(n):
+        fuel_ml[i] += vt_micro_rate_scalar(v_start[i], accel_out[i]) * dt * 1000.0
     return n_changed, n_clipped, n_negative

@@ -20,6 +20,12 @@ def average_travel_time(travel: pd.DataFrame) -> tuple[float, int]:
     return float(done.mean()), int(done.size)
 
 
+def average_fuel(travel: pd.DataFrame) -> float:
+    """AFC [ml/veh]: mean VT-Micro fuel over the vehicles that left the road."""
+    done = travel["fuel_ml"][travel["travel_time_s"].notna()].dropna()
+    return float(done.mean()) if len(done) else math.nan
+
+
 def insertion_delay(travel: pd.DataFrame, scheduled_s: pd.Series) -> float:
     """Largest delay [s] between a vehicle's scheduled arrival and its insertion into SUMO.
 

@@ -35,6 +35,7 @@ class Recorder:
         ] = []
         self.depart_s: dict[str, float] = {}
         self.arrive_s: dict[str, float] = {}
+        self.fuel_ml: dict[str, float] = {}  # VT-Micro over the whole trip, at arrival
         self.pending = 0
 
     # -- collection (hot path: keep cheap) -------------------------------------------------
@@ -42,9 +43,10 @@ class Recorder:
         for v in ids:
             self.depart_s[v] = t
 
-    def arrivals(self, ids: tuple[str, ...], t: float) -> None:
+    def arrivals(self, ids: tuple[str, ...], t: float, fuel_ml: dict[str, float]) -> None:
         for v in ids:
             self.arrive_s[v] = t
+        self.fuel_ml.update(fuel_ml)
 
     def trajectories(
         self, t: float, ids: list[str], pos_m: FloatArray, v: FloatArray, a: FloatArray
@@ -123,10 +125,18 @@ class Recorder:
         )
 
     def travel_times(self) -> pd.DataFrame:
-        """One row per inserted vehicle: ``vehicle, depart_s, arrive_s, travel_time_s``."""
+        """One row per inserted vehicle: ``vehicle, depart_s, arrive_s, travel_time_s,
+        fuel_ml`` (VT-Micro over the trip; NaN for vehicles still on the road at the end)."""
         ids = list(self.depart_s)
         dep = np.array([self.depart_s[v] for v in ids], dtype=float)
         arr = np.array([self.arrive_s.get(v, np.nan) for v in ids], dtype=float)
+        fuel = np.array([self.fuel_ml.get(v, np.nan) for v in ids], dtype=float)
         return pd.DataFrame(
-            {"vehicle": ids, "depart_s": dep, "arrive_s": arr, "travel_time_s": arr - dep}
+            {
+                "vehicle": ids,
+                "depart_s": dep,
+                "arrive_s": arr,
+                "travel_time_s": arr - dep,
+                "fuel_ml": fuel,
+            }
         )

@@ -16,7 +16,7 @@ from jadsumo.assimilation import PeriodicEstimation, estimation_products
 from jadsumo.controller import JADController
 from jadsumo.cosim import simulate
 from jadsumo.jad import OUTCOME_TOLERANCE_S, classify_outcome
-from jadsumo.metrics import average_travel_time, insertion_delay
+from jadsumo.metrics import average_fuel, average_travel_time, insertion_delay
 from jadsumo.network import ABV_ID, build_network, demand_arrivals
 from jadsumo.rundir import atomic_dir, write_json, write_parquet, write_toml
 from jadsumo.scenario import Scenario, load_scenario
@@ -87,6 +87,7 @@ def _execute(scenario: Scenario, tmp: Path, progress: bool) -> dict[str, Any]:
     n_loaded = files.n_vehicles + (1 if scenario.jad.abv else 0)
     metrics: dict[str, Any] = {
         "att_s": None if math.isnan(att) else round(att, 6),
+        "afc_ml": None if math.isnan(afc := average_fuel(travel)) else round(afc, 6),
         "n_vehicles": n_done,
         "n_inserted": len(travel),
         "n_not_inserted": n_loaded - len(travel),
@@ -119,6 +120,13 @@ def _crossing_time(traj: pd.DataFrame, vehicle: str, x: float) -> float | None:
     return float(t[i] + (x - p[i]) / (p[i + 1] - p[i]) * (t[i + 1] - t[i]))
 
 
+def _delta(both: pd.DataFrame, col: str) -> float | None:
+    """Mean of no-JAD minus JAD over the common vehicles (positive = JAD helped)."""
+    if not len(both):
+        return None
+    return float(both[("nj", col)].mean() - both[("j", col)].mean())
+
+
 def jad_metrics(scenario: Scenario, run: Path, twin: Path) -> dict[str, Any]:
     """Control outcome of a JAD run against its no-JAD twin.
 
@@ -128,8 +136,8 @@ def jad_metrics(scenario: Scenario, run: Path, twin: Path) -> dict[str, Any]:
     ``under`` if it ran into the jam — on a single lane it cannot arrive early, so this is
     detected as its speed between p_jst and p_ep dropping below ``jad.v_si_min_mps``, lower
     than slow-in ever commands (``abv_min_speed_mps``) — else ``proper``; ``t_ep_final_s``:
-    the last prediction made before the AbV arrived; ``delta_att_s`` = ATT_nj − ATT_j over the
-    vehicles that completed the road in both runs.
+    the last prediction made before the AbV arrived; ``delta_att_s`` = ATT_nj − ATT_j and
+    ``delta_afc_ml`` = AFC_nj − AFC_j over the vehicles that completed the road in both runs.
     """
     p_ep = scenario.jad.p_ep_m
     traj_j = pd.read_parquet(run / "trajectories.parquet", columns=["t_s", "vehicle", "pos_m"])
@@ -142,9 +150,10 @@ def jad_metrics(scenario: Scenario, run: Path, twin: Path) -> dict[str, Any]:
     pred = pd.read_parquet(run / "predictions.parquet")
     before = pred[(pred["t_s"] <= (t_arr if t_arr is not None else np.inf))]["t_ep_s"].dropna()
     t_final = float(before.iloc[-1]) if len(before) else None
-    tj = pd.read_parquet(run / "travel_times.parquet").set_index("vehicle")["travel_time_s"]
-    tn = pd.read_parquet(twin / "travel_times.parquet").set_index("vehicle")["travel_time_s"]
-    both = pd.concat([tj, tn], axis=1, keys=["j", "nj"]).dropna()
+    tj = pd.read_parquet(run / "travel_times.parquet").set_index("vehicle")
+    tn = pd.read_parquet(twin / "travel_times.parquet").set_index("vehicle")
+    cols = ["travel_time_s", "fuel_ml"]
+    both = pd.concat([tj[cols], tn[cols]], axis=1, keys=["j", "nj"]).dropna()
     err = None if t_true is None or t_arr is None else t_arr - t_true
     outcome = "none" if t_true is None or t_arr is None else classify_outcome(t_arr, t_true)
     if outcome != "over" and v_min is not None and v_min < scenario.jad.v_si_min_mps:
@@ -159,7 +168,8 @@ def jad_metrics(scenario: Scenario, run: Path, twin: Path) -> dict[str, Any]:
         "outcome": outcome,
         "outcome_tolerance_s": OUTCOME_TOLERANCE_S,
         "abv_min_speed_mps": v_min,
-        "delta_att_s": float(both["nj"].mean() - both["j"].mean()) if len(both) else None,
+        "delta_att_s": _delta(both, "travel_time_s"),
+        "delta_afc_ml": _delta(both, "fuel_ml"),
         "delta_att_vehicles": len(both),
     }
 

@@ -37,9 +37,9 @@ def test_jad_run_writes_the_contract_and_its_twin(jad_run: Path) -> None:
     twin = json.loads((jad_run / "twin" / "metrics.json").read_text())
     assert twin["collisions"] == 0
     # delta ATT over the vehicles that finished in both runs, recomputed from the tables
-    tj = pd.read_parquet(jad_run / "travel_times.parquet").set_index("vehicle").travel_time_s
+    tj = pd.read_parquet(jad_run / "travel_times.parquet").set_index("vehicle")
     tn = pd.read_parquet(jad_run / "twin" / "travel_times.parquet").set_index("vehicle")
-    both = pd.concat([tj, tn.travel_time_s], axis=1, keys=["j", "nj"]).dropna()
+    both = pd.concat([tj.travel_time_s, tn.travel_time_s], axis=1, keys=["j", "nj"]).dropna()
     assert m["delta_att_s"] == pytest.approx(both.nj.mean() - both.j.mean(), abs=1e-9)
     assert m["delta_att_vehicles"] == len(both) > 500
     assert m["outcome"] == ("over" if m["arrival_error_s"] > 30.0 else m["outcome"])

@@ -1,5 +1,8 @@
 """Tests for jadsumo.kernel: the fused numba step equals the numpy path of cosim bit for bit.
 
+The fuel it accumulates equals jadsumo.fuel.vt_micro_rate (numpy) at (v(t), accel) to 1e-12
+relative (FMA contraction in the fuel polynomial, the C library's exp).
+
 The reference is cosim.py's per-step numpy block (gaps, leader speeds, np.interp of the grade
 table, truth.step_speeds, the collision count, the changed-speed indices, the Euler move).
 Floats are compared through their bit patterns (uint64 views), which is stricter than
@@ -21,6 +24,7 @@ import numpy as np
 import pytest
 
 from jadsumo import truth
+from jadsumo.fuel import vt_micro_rate
 from jadsumo.kernel import advance_platoon
 from jadsumo.truth import DriverParams, RoadGeometry, grade, step_speeds
 
@@ -99,7 +103,10 @@ def kernel_call(
     v_new: FloatArray,
     accel: FloatArray,
     idx: IntArray,
+    fuel: FloatArray | None = None,
 ) -> tuple[int, int, int]:
+    if fuel is None:
+        fuel = np.zeros(len(pos))
     return advance_platoon(
         pos,
         v,
@@ -121,6 +128,7 @@ def kernel_call(
         v_new,
         accel,
         idx,
+        fuel,
     )
 
 
@@ -131,7 +139,10 @@ N_SPARE = 3  # output arrays are longer than the platoon: the tail must stay unt
 def kernel_step(
     pos: FloatArray, v: FloatArray, gc: FloatArray, p: DriverParams, dt: float, n_fresh: int
 ) -> StepResult:
-    """The kernel on copies of the state, in the same return layout as reference_step."""
+    """The kernel on copies of the state, in the same return layout as reference_step.
+
+    Also checks the fuel it adds to a running total (0 to 50 ml) against the numpy model.
+    """
     n = len(pos)
     pos_k = pos.copy()
     gc_k = gc.copy()
@@ -139,11 +150,18 @@ def kernel_step(
     v_new = np.full(n + N_SPARE, SENTINEL)
     accel = np.full(n + N_SPARE, SENTINEL)
     idx = np.full(n + N_SPARE, -7, dtype=np.intp)
-    n_changed, n_clip, n_neg = kernel_call(pos_k, v_k, gc_k, p, dt, n_fresh, v_new, accel, idx)
+    fuel0 = np.linspace(0.0, 50.0, n)
+    fuel = np.concatenate((fuel0, np.full(N_SPARE, SENTINEL)))
+    n_changed, n_clip, n_neg = kernel_call(
+        pos_k, v_k, gc_k, p, dt, n_fresh, v_new, accel, idx, fuel
+    )
     assert_bitwise(v_k, v)  # v is read only
     assert np.all(v_new[n:] == SENTINEL)
     assert np.all(accel[n:] == SENTINEL)
     assert np.all(idx[n_changed:] == -7)
+    assert np.all(fuel[n:] == SENTINEL)
+    want = fuel0 + vt_micro_rate(v, accel[:n]) * dt * 1000.0
+    np.testing.assert_allclose(fuel[:n], want, rtol=1e-12, atol=0.0)
     return pos_k, v_new[:n], gc_k, accel[:n], idx[:n_changed], n_clip, n_neg
 
 
@@ -276,7 +294,7 @@ def test_closed_loop_stays_bitwise_identical(
     """2000 steps of a dense platoon through the sag: kernel state == numpy state every step.
 
     The kernel runs the way the co-simulation would use it: state arrays updated in place,
-    ``v_new_out`` aliasing ``v``, output buffers reused.
+    ``v_new_out`` aliasing ``v``, output buffers reused, fuel accumulated over the run.
     """
     if delta not in EXACT_DELTAS:
         monkeypatch.setattr(truth, "np", _NumpyWithLibmPow())
@@ -292,12 +310,16 @@ def test_closed_loop_stays_bitwise_identical(
     pos_k, v_k, gc_k = pos.copy(), v.copy(), gc.copy()
     accel_k = np.empty(n)
     idx_k = np.empty(n, dtype=np.intp)
+    fuel_k = np.zeros(n)
+    fuel_ref = np.zeros(n)
     totals = np.zeros(3, dtype=np.int64)
     for k in range(2000):
         n_fresh = 3 if k == 0 else 0
-        pos, v_new, gc, _accel, idx, n_clip, n_neg = reference_step(pos, v, gc, p, dt, n_fresh)
+        ref = reference_step(pos, v, gc, p, dt, n_fresh)
+        fuel_ref += vt_micro_rate(v, ref[3]) * dt * 1000.0  # at v(t) and the accel over the step
+        pos, v_new, gc, _accel, idx, n_clip, n_neg = ref
         n_changed, n_clip_k, n_neg_k = kernel_call(
-            pos_k, v_k, gc_k, p, dt, n_fresh, v_k, accel_k, idx_k
+            pos_k, v_k, gc_k, p, dt, n_fresh, v_k, accel_k, idx_k, fuel_k
         )
         assert_bitwise(pos_k, pos)
         assert_bitwise(v_k, v_new)
@@ -313,6 +335,9 @@ def test_closed_loop_stays_bitwise_identical(
     if dt == 0.1:
         assert pos[0] > 10000.0 and pos[-1] > 8900.0
     assert totals[0] > 0
+    # fuel: accumulated in place at the speed before the move although v_new_out aliases v
+    np.testing.assert_allclose(fuel_k, fuel_ref, rtol=1e-12, atol=0.0)
+    assert np.all(fuel_k > 0.0)
 
 
 # --------------------------------------------------------------------------------------------
@@ -327,7 +352,7 @@ def kernel_grade(x: FloatArray, xp: FloatArray, fp: FloatArray) -> FloatArray:
     """
     n = len(x)
     gc = np.full(n, np.inf)
-    out = (np.empty(n), np.empty(n), np.empty(n, dtype=np.intp))
+    out = (np.empty(n), np.empty(n), np.empty(n, dtype=np.intp), np.zeros(n))
     advance_platoon(
         x.copy(), np.full(n, 20.0), gc, xp, fp, 4.0, 27.0, 1.25, 2.09, 4.0, 3.0, 1.2, 9.81,
         2e-4, False, 0.1, 0, *out,
@@ -390,10 +415,11 @@ def test_zero_gap_at_standstill_stops_without_warning() -> None:
 def test_empty_platoon() -> None:
     e = np.empty(0)
     gc = np.empty(0)
-    out = kernel_call(e, e, gc, P, 0.1, 0, np.empty(0), np.empty(0), np.empty(0, dtype=np.intp))
+    i0 = np.empty(0, dtype=np.intp)
+    out = kernel_call(e, e, gc, P, 0.1, 0, np.empty(0), np.empty(0), i0, np.empty(0))
     assert out == (0, 0, 0)
     # n_fresh larger than the platoon is clamped
-    assert kernel_call(e, e, gc, P, 0.1, 5, e, e, np.empty(0, dtype=np.intp)) == (0, 0, 0)
+    assert kernel_call(e, e, gc, P, 0.1, 5, e, e, i0, np.empty(0)) == (0, 0, 0)
 
 
 def test_n_fresh_is_clamped_to_the_platoon() -> None:
@@ -415,8 +441,61 @@ def test_validation() -> None:
         kernel_call(pos, v, gc, P, 0.1, 0, ok[0], ok[1], np.empty(n - 1, dtype=np.intp))
     with pytest.raises(ValueError, match="at least as long"):
         kernel_call(pos, v, gc, P, 0.1, 0, np.empty(n - 1), ok[1], ok[2])
+    with pytest.raises(ValueError, match="at least as long"):
+        kernel_call(pos, v, gc, P, 0.1, 0, *ok, np.zeros(n - 1))
     with pytest.raises(ValueError, match="non-empty"):
         advance_platoon(
             pos, v, gc, TABLE_LANE, TABLE_GRADE[:-1], 4.0, 27.0, 1.25, 2.09, 4.0, 3.0, 1.2,
-            9.81, 2e-4, False, 0.1, 0, *ok,
+            9.81, 2e-4, False, 0.1, 0, *ok, np.zeros(n),
         )  # fmt: skip
+
+
+# --------------------------------------------------------------------------------------------
+# Fuel
+# --------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("n", [1, 2, 50, 200, 500])
+@pytest.mark.parametrize("dt", [0.1, 0.01])
+@pytest.mark.parametrize("model", ["idm+", "idm"])
+def test_fuel_equals_numpy_vt_micro(model: str, dt: float, n: int) -> None:
+    """fuel_ml += vt_micro_rate(v(t), accel) dt 1000, to 1e-12 relative, v_new_out aliasing v.
+
+    The platoons reach the VT-Micro envelope's edges: speeds 0 (idle) and v_des, hard
+    braking beyond -5 km/h/s (safety clip, full stops), accelerations of both signs and 0.
+    """
+    p = _params(model, 4.0)
+    rng = np.random.default_rng([n, int(dt * 100), len(model), 99])
+    worst = 0.0
+    for _ in range(6):
+        pos, v, gc = random_platoon(rng, n, p)
+        ref = reference_step(pos, v, gc, p, dt, 0)
+        want = vt_micro_rate(v, ref[3]) * dt * 1000.0
+        v_k = v.copy()
+        accel = np.empty(n)
+        fuel = np.zeros(n)
+        kernel_call(pos.copy(), v_k, gc.copy(), p, dt, 0, v_k, accel, np.empty(n, np.intp), fuel)
+        assert_bitwise(accel, ref[3])
+        assert_bitwise(v_k, ref[1])
+        np.testing.assert_allclose(fuel, want, rtol=1e-12, atol=0.0)
+        worst = max(worst, float(np.max(np.abs(fuel - want) / want)))
+    assert worst < 1e-14  # in practice a few ulp
+
+
+def test_fuel_of_stopped_and_braking_vehicles() -> None:
+    """A stopped queue burns the idle rate; a vehicle braking at > 5 km/h/s is clipped to it."""
+    dt = 0.1
+    # leader starting from 0, two stopped at zero gap behind it, a fourth braking hard
+    pos = np.array([100.0, 96.0, 92.0, 60.0])
+    v = np.array([0.0, 0.0, 0.0, 20.0])
+    gc = np.interp(pos, TABLE_LANE, TABLE_GRADE)
+    fuel = np.full(4, 7.0)
+    accel = np.empty(4)
+    kernel_call(pos, v.copy(), gc, P, dt, 0, np.empty(4), accel, np.empty(4, np.intp), fuel)
+    assert accel[0] > 0.0 and accel[1] == 0.0 and accel[2] == 0.0
+    assert accel[3] < -5.0 / 3.6  # beyond the envelope
+    np.testing.assert_allclose(fuel[0], 7.0 + vt_micro_rate(0.0, accel[0]) * 100.0, rtol=1e-14)
+    idle_ml = 4.3746231194628516e-4 * dt * 1000.0  # F(0, 0) [L/s] dt [s] 1000 [ml/L]
+    np.testing.assert_allclose(fuel[1:3], 7.0 + idle_ml, rtol=1e-15)
+    clipped_ml = vt_micro_rate(20.0, -5.0 / 3.6) * dt * 1000.0
+    np.testing.assert_allclose(fuel[3], 7.0 + clipped_ml, rtol=1e-14)
