@@ -71,6 +71,13 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, help="default: RUN_DIR/estimate-<method>")
     _add_scenario_args(p, positional=False)
 
+    p = sub.add_parser("replay", help="the run again, exactly, in sumo-gui")
+    p.add_argument("run_dir", type=Path)
+    p.add_argument("--from", dest="t_from", type=float, default=0.0, help="fast-forward to T s")
+    p.add_argument("--until", dest="t_until", type=float, help="stop at T s (default: the end)")
+    p.add_argument("--speed", type=float, default=1.0, help="times real time (default: 1)")
+    p.add_argument("--screenshot", type=Path, help="save a PNG of the view at --until, then quit")
+
     p = sub.add_parser("net", help="regenerate the SUMO network (sumo_net/)")
     p.add_argument("--scenario", default="default", help="scenario file or preset")
     p.add_argument("--out", type=Path, default=Path("sumo_net"), help="default: %(default)s")
@@ -177,6 +184,29 @@ def cmd_estimate(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_replay(args: argparse.Namespace) -> int:
+    from jadsumo.replay import ReplayError, replay
+    from jadsumo.rundir import require_run_dir
+
+    try:
+        run_dir = require_run_dir(
+            args.run_dir, ("scenario.toml", "trajectories.parquet", "net/sag.net.xml")
+        )
+        if args.screenshot is not None and not args.screenshot.parent.is_dir():
+            raise BadInput(f"--screenshot {str(args.screenshot)!r}: no such directory")
+        r = replay(
+            run_dir,
+            t_from=args.t_from,
+            t_until=args.t_until,
+            speed=args.speed,
+            screenshot=args.screenshot,
+        )
+    except (FileNotFoundError, ReplayError) as exc:
+        raise BadInput(str(exc)) from None
+    print(json.dumps(r, indent=2))
+    return EXIT_OK
+
+
 def cmd_net(args: argparse.Namespace) -> int:
     from jadsumo.network import write_sumo_net
 
@@ -207,6 +237,7 @@ COMMANDS = {
     "run": cmd_run,
     "plot": cmd_plot,
     "estimate": cmd_estimate,
+    "replay": cmd_replay,
     "net": cmd_net,
     "bench": cmd_bench,
 }

@@ -24,6 +24,7 @@ from __future__ import annotations
 import dataclasses
 import time
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -99,6 +100,22 @@ class Platoon:
         self.n_fresh += len(ids)
 
 
+class SimHooks(Protocol):
+    """Observers of a simulation (e.g. the sumo-gui view); they must not change the traffic."""
+
+    def on_start(self, sim: SumoSession) -> None: ...
+    def on_abv(self, sim: SumoSession) -> None: ...
+    def on_step(self, sim: SumoSession, t_s: float) -> None: ...
+    def on_period(
+        self,
+        sim: SumoSession,
+        t_s: float,
+        estimation: PeriodicEstimation | None,
+        jad: JADController | None,
+    ) -> None: ...
+    def on_end(self, sim: SumoSession, t_s: float) -> None: ...
+
+
 @dataclass
 class RunStats:
     """Counters the run reports in ``metrics.json``."""
@@ -122,6 +139,7 @@ def simulate(
     sumo_drives: bool = False,
     estimation: PeriodicEstimation | None = None,
     jad: JADController | None = None,
+    hooks: SimHooks | None = None,
 ) -> tuple[Recorder, RunStats, Timings]:
     """Run the co-simulation of ``scenario`` and return what it recorded.
 
@@ -137,6 +155,8 @@ def simulate(
             at the end of the period.
         jad: the JAD controller: predicts after every analysis, commands the AbV every
             control step.
+        hooks: called at the start, when the AbV enters, every loop period and at the end
+            (the replay in sumo-gui draws the view with them); they must not change traffic.
     """
     dt = scenario.driver.step_s
     n_steps = round(scenario.duration_s / dt)
@@ -174,6 +194,8 @@ def simulate(
         leave=False,
     )
     with SumoSession(command) as sim:
+        if hooks is not None:
+            hooks.on_start(sim)
         for k in range(n_steps):
             t0 = clock()
             n = len(plat.ids)
@@ -244,6 +266,8 @@ def simulate(
                 rec.departures(departed, t_now)
                 if ABV_ID in departed:
                     abv_on_road = True
+                    if hooks is not None:
+                        hooks.on_abv(sim)
             stats.sumo_collisions += sim.colliding_count()
             t4 = clock()
             tm.bookkeeping += t4 - t3
@@ -272,9 +296,15 @@ def simulate(
                             x = float(geom.to_chainage(plat.pos[plat.ids.index(ABV_ID)]))
                         jad.on_period(t_now, x)
                     tm.estimation += clock() - t5
+                if hooks is not None:
+                    hooks.on_period(sim, t_now, estimation, jad)
             tm.sample += clock() - t4
+            if hooks is not None:
+                hooks.on_step(sim, t_now)
             if (k + 1) % 100 == 0:
                 bar.update(100)
         rec.pending = sim.pending_count()
+        if hooks is not None:
+            hooks.on_end(sim, n_steps * dt)
     bar.close()
     return rec, stats, tm

@@ -11,6 +11,7 @@ so that callers see a :class:`SumoError` naming what was being done.
 from __future__ import annotations
 
 import os
+import subprocess
 from collections.abc import Sequence
 from pathlib import Path
 from types import TracebackType
@@ -19,6 +20,7 @@ from typing import Any
 import libsumo
 import numpy as np
 import sumo
+import traci
 from numpy.typing import NDArray
 
 from jadsumo.scenario import Scenario
@@ -105,6 +107,9 @@ class SumoSession:
     def __init__(self, command: Sequence[str]) -> None:
         self.command = list(command)
         self.gui = Path(self.command[0]).name.startswith("sumo-gui")
+        # libsumo (in-process, fast) has no GUI in the PyPI wheel: sumo-gui runs through TraCI,
+        # the same API over a socket, driving the same simulation core
+        self.api: Any = traci if self.gui else libsumo
         self._last_time = 0.0  # SUMO's clock, kept here too so errors can name the time
         self._dt = 0.0
 
@@ -114,12 +119,15 @@ class SumoSession:
         if self.gui and not os.environ.get("DISPLAY"):
             raise SumoError("sumo-gui needs a display (DISPLAY is not set)")
         try:
-            libsumo.start(self.command)
+            if self.gui:  # sumo-gui's own console output is not ours to print
+                self.api.start(self.command, stdout=subprocess.DEVNULL)
+            else:
+                self.api.start(self.command)
         except Exception as exc:  # libsumo raises its own, unpicklable types
             raise _wrap("starting", exc) from None
         SumoSession._active = True
         self._last_time = self.time()
-        self._dt = float(libsumo.simulation.getDeltaT())
+        self._dt = float(self.api.simulation.getDeltaT())
         return self
 
     def __exit__(
@@ -134,7 +142,7 @@ class SumoSession:
         if SumoSession._active:
             SumoSession._active = False
             try:
-                libsumo.close()
+                self.api.close()
             except Exception:
                 pass
 
@@ -142,46 +150,40 @@ class SumoSession:
     def step(self) -> None:
         """Advance SUMO by one step."""
         try:
-            libsumo.simulationStep()
+            self.api.simulationStep()
         except Exception as exc:
             raise _wrap(f"stepping at t = {self._last_time:.2f} s", exc) from None
         self._last_time += self._dt
 
-    @staticmethod
-    def time() -> float:
-        return float(libsumo.simulation.getTime())
+    def time(self) -> float:
+        return float(self.api.simulation.getTime())
 
     # -- vehicles ------------------------------------------------------------------------
-    @staticmethod
-    def departed() -> tuple[str, ...]:
-        return tuple(libsumo.simulation.getDepartedIDList())
+    def departed(self) -> tuple[str, ...]:
+        return tuple(self.api.simulation.getDepartedIDList())
 
-    @staticmethod
-    def arrived() -> tuple[str, ...]:
-        return tuple(libsumo.simulation.getArrivedIDList())
+    def arrived(self) -> tuple[str, ...]:
+        return tuple(self.api.simulation.getArrivedIDList())
 
-    @staticmethod
-    def vehicle_ids() -> tuple[str, ...]:
-        return tuple(libsumo.vehicle.getIDList())
+    def vehicle_ids(self) -> tuple[str, ...]:
+        return tuple(self.api.vehicle.getIDList())
 
-    @staticmethod
-    def colliding_count() -> int:
-        return int(libsumo.simulation.getCollidingVehiclesNumber())
+    def colliding_count(self) -> int:
+        return int(self.api.simulation.getCollidingVehiclesNumber())
 
-    @staticmethod
-    def pending_count() -> int:
+    def pending_count(self) -> int:
         """Vehicles loaded but not yet inserted (waiting at the entrance)."""
-        return int(libsumo.simulation.getMinExpectedNumber()) - int(libsumo.vehicle.getIDCount())
+        return int(self.api.simulation.getMinExpectedNumber()) - int(self.api.vehicle.getIDCount())
 
     def lane_positions(self, ids: Sequence[str]) -> FloatArray:
-        get = libsumo.vehicle.getLanePosition
+        get = self.api.vehicle.getLanePosition
         try:
             return np.fromiter((get(v) for v in ids), dtype=float, count=len(ids))
         except Exception as exc:
             raise _wrap("reading vehicle positions", exc) from None
 
     def speeds(self, ids: Sequence[str]) -> FloatArray:
-        get = libsumo.vehicle.getSpeed
+        get = self.api.vehicle.getSpeed
         try:
             return np.fromiter((get(v) for v in ids), dtype=float, count=len(ids))
         except Exception as exc:
@@ -189,7 +191,7 @@ class SumoSession:
 
     def take_control(self, ids: Sequence[str]) -> None:
         """Switch SUMO's own checks off for these vehicles (speed mode 32)."""
-        mode = libsumo.vehicle.setSpeedMode
+        mode = self.api.vehicle.setSpeedMode
         try:
             for v in ids:
                 mode(v, EXTERNAL_SPEED_MODE)
@@ -198,7 +200,7 @@ class SumoSession:
 
     def set_speeds(self, ids: Sequence[str], idx: NDArray[np.intp], v: FloatArray) -> None:
         """``setSpeed(ids[i], v[i])`` for i in ``idx`` (the vehicles whose speed changed)."""
-        set_speed = libsumo.vehicle.setSpeed
+        set_speed = self.api.vehicle.setSpeed
         try:
             for i, vi in zip(idx.tolist(), v[idx].tolist(), strict=True):
                 set_speed(ids[i], vi)
@@ -206,7 +208,7 @@ class SumoSession:
             raise _wrap("setting vehicle speeds", exc) from None
 
     def set_color(self, vid: str, rgba: tuple[int, int, int, int]) -> None:
-        libsumo.vehicle.setColor(vid, rgba)
+        self.api.vehicle.setColor(vid, rgba)
 
     # -- loops ---------------------------------------------------------------------------
     def loop_interval(self, loop_ids: Sequence[str]) -> tuple[FloatArray, FloatArray, FloatArray]:
@@ -214,7 +216,7 @@ class SumoSession:
 
         SUMO reports -1 for the mean speed of an interval without vehicles; that becomes NaN.
         """
-        il = libsumo.inductionloop
+        il = self.api.inductionloop
         try:
             n = np.array([il.getLastIntervalVehicleNumber(d) for d in loop_ids], dtype=float)
             occ = np.array([il.getLastIntervalOccupancy(d) for d in loop_ids], dtype=float)
@@ -224,7 +226,6 @@ class SumoSession:
         spd[spd < 0] = np.nan
         return n, occ, spd
 
-    @staticmethod
-    def version() -> str:
-        v: Any = libsumo.getVersion()
+    def version(self) -> str:
+        v: Any = self.api.getVersion()
         return str(v[1]) if isinstance(v, tuple) else str(v)
