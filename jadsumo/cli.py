@@ -71,6 +71,13 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, help="default: RUN_DIR/estimate-<method>")
     _add_scenario_args(p, positional=False)
 
+    p = sub.add_parser("paper", help="the paper's experiment set, in parallel")
+    p.add_argument("--out", type=Path, default=Path("runs/paper"), help="default: %(default)s")
+    p.add_argument("--jobs", type=int, default=2, help="parallel runs (default: %(default)s)")
+    p.add_argument("--backend", choices=["local"], default="local")
+    p.add_argument("--no-progress", action="store_true")
+    _add_scenario_args(p, positional=False)
+
     p = sub.add_parser("replay", help="the run again, exactly, in sumo-gui")
     p.add_argument("run_dir", type=Path)
     p.add_argument("--from", dest="t_from", type=float, default=0.0, help="fast-forward to T s")
@@ -184,6 +191,42 @@ def cmd_estimate(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_paper(args: argparse.Namespace) -> int:
+    import pandas as pd
+
+    from jadsumo import experiments as ex
+    from jadsumo.network import loop_chainages
+    from jadsumo.plots import benefits_chart, time_space_diagram
+
+    if args.jobs < 1:
+        raise BadInput(f"--jobs {args.jobs}: must be >= 1")
+    overrides = tuple(args.overrides)
+    for case in (ex.PAPER_BASELINE, *ex.PAPER_CASES):
+        load_scenario(case, overrides)  # bad --set values fail here, before anything runs
+    cases = ex.paper_cases(overrides)
+    out: Path = args.out
+    progress = not args.no_progress and sys.stderr.isatty()
+    runs = ex.run_cases(cases, out, args.jobs, progress)
+    for r in runs:
+        print(f"{r['case']}: {r['status']}" + (f" ({r['error']})" if "error" in r else ""))
+    summary = ex.summarise(out, cases)
+    summary.to_csv(out / "summary.csv", index=False)
+    summary.to_parquet(out / "summary.parquet", index=False)
+    twin = pd.read_parquet(out / ex.PAPER_BASELINE / "trajectories.parquet")
+    for case in summary["case"]:
+        run = out / case
+        s = load_scenario(run / "scenario.toml")
+        fig = time_space_diagram(
+            pd.read_parquet(run / "trajectories.parquet"), s, loop_chainages(s),
+            predictions=pd.read_parquet(run / "predictions.parquet"), twin_traj=twin,
+        )  # fmt: skip
+        fig.savefig(out / f"fig5_{case}.png", dpi=120)
+    benefits_chart(summary).savefig(out / "fig6_benefits.png", dpi=150)
+    (out / "RESULTS.md").write_text(ex.results_markdown(summary, runs), encoding="utf-8")
+    print(out / "RESULTS.md")
+    return EXIT_FAIL if any(r["status"] == "failed" for r in runs) else EXIT_OK
+
+
 def cmd_replay(args: argparse.Namespace) -> int:
     from jadsumo.replay import ReplayError, replay
     from jadsumo.rundir import require_run_dir
@@ -238,6 +281,7 @@ COMMANDS = {
     "plot": cmd_plot,
     "estimate": cmd_estimate,
     "replay": cmd_replay,
+    "paper": cmd_paper,
     "net": cmd_net,
     "bench": cmd_bench,
 }
