@@ -5,6 +5,8 @@ Tables follow the run-directory contract of DESIGN.md (edge units: veh/h, percen
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
@@ -30,9 +32,9 @@ class Recorder:
         self.loop_ids = list(loop_ids)
         self.record_trajectories = record_trajectories
         self._traj: list[tuple[float, list[str], FloatArray, FloatArray, FloatArray]] = []
-        self._det: list[
-            tuple[float, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]
-        ] = []
+        # (t, flow fed, occupancy fed, speed fed, flow raw, occupancy raw, fault status)
+        self._det: list[tuple[Any, ...]] = []
+        self.nominal_m = np.array(scenario.loop_positions_m, dtype=float)
         self.depart_s: dict[str, float] = {}
         self.arrive_s: dict[str, float] = {}
         self.fuel_ml: dict[str, float] = {}  # VT-Micro over the whole trip, at arrival
@@ -76,7 +78,17 @@ class Recorder:
             o_noisy = np.clip(
                 o_noisy + rng.normal(0.0, det.occupancy_noise_sd_pct, occ_pct.size), 0.0, 100.0
             )
-        self._det.append((t, f_noisy, o_noisy, speed.copy(), flow, occ_pct.copy()))
+        spd = speed.copy()
+        status = np.full(flow.size, "ok", dtype=object)
+        if det.fault != "none" and det.fault_from_s < t <= det.fault_until_s:
+            hit = np.isin(np.round(self.nominal_m, 6), np.round(det.fault_loops_m, 6))
+            status[hit] = det.fault
+            if det.fault in ("dropout", "nan"):
+                f_noisy[hit] = o_noisy[hit] = spd[hit] = np.nan
+            elif det.fault == "stuck" and self._det:
+                last = self._det[-1]
+                f_noisy[hit], o_noisy[hit], spd[hit] = last[1][hit], last[2][hit], last[3][hit]
+        self._det.append((t, f_noisy, o_noisy, spd, flow, occ_pct.copy(), status))
         return f_noisy, o_noisy
 
     # -- tables --------------------------------------------------------------------------
@@ -121,6 +133,7 @@ class Recorder:
                 "speed_mps": np.concatenate([r[3] for r in self._det]) if rows else [],
                 "flow_raw_veh_h": np.concatenate([r[4] for r in self._det]) if rows else [],
                 "occupancy_raw_pct": np.concatenate([r[5] for r in self._det]) if rows else [],
+                "fault": np.concatenate([r[6] for r in self._det]).astype(str) if rows else [],
             }
         )
 

@@ -90,6 +90,14 @@ class Detectors:
     flow_noise_sd_veh_h: float = 0.0
     occupancy_noise_sd_pct: float = 0.0
     end_offset_m: float = 10.0
+    # a loop fault (seeded noise above is separate): the loops at ``fault_loops_m`` (nominal
+    # chainages) return nothing ("dropout", NaN fed: left out by the estimator), NaN values
+    # ("nan"), or repeat their last good values ("stuck") in the periods ending in
+    # (fault_from_s, fault_until_s]; detectors.parquet marks them in its `fault` column
+    fault: Literal["none", "dropout", "nan", "stuck"] = "none"
+    fault_loops_m: tuple[float, ...] = ()
+    fault_from_s: float = 0.0
+    fault_until_s: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -499,6 +507,26 @@ def validate(s: Scenario) -> None:
             f"must be in (driver.length_m = {dr.length_m:g}, detectors.spacing_m/2 = "
             f"{det.spacing_m / 2:g}) so that inserted vehicles cross the entrance loop",
         )
+
+    if det.fault != "none":
+        loops = set(s.loop_positions_m)
+        for i, x in enumerate(det.fault_loops_m):
+            if x not in loops:
+                _fail(
+                    f"detectors.fault_loops_m[{i}]",
+                    x,
+                    f"must be a loop position (multiples of detectors.spacing_m = "
+                    f"{det.spacing_m:g} in [0, {r.length_m:g}])",
+                )
+        if not det.fault_loops_m:
+            _fail("detectors.fault_loops_m", [], "must name at least one loop when fault is set")
+        if not 0.0 <= det.fault_from_s < det.fault_until_s <= s.duration_s:
+            _fail(
+                "detectors.fault_until_s",
+                det.fault_until_s,
+                f"need 0 <= detectors.fault_from_s ({det.fault_from_s:g}) < fault_until_s <= "
+                f"duration_s ({s.duration_s:g})",
+            )
 
     c = s.ctm
     _positive("ctm.cell_m", c.cell_m, r.length_m)
