@@ -2,7 +2,10 @@
 
 State x = [ρ_1 … ρ_n, v_fr, ρ_cr,nor, ρ_cr,sag] (eq. 7); the parameters follow a random walk.
 Every Δt_s the estimator *forecasts* (eqs. 8-9); at the end of every observation period ΔT_m it
-*analyses* the loop data (eqs. 10-12, see :mod:`jadsumo.observation` for h and H).
+*analyses* the loop data (eqs. 10-12, see :mod:`jadsumo.observation` for h and H). By default
+h is the **period mean** of the model's loop outputs over the period's forecasts, matching what
+the loops report (60-s counts and time occupancies), rather than h(x) at the analysis time; see
+:class:`EKFEstimator` for how the EKF handles a measurement of the trajectory.
 
 Noise levels are **proposed** defaults (assumptions; reference/models.md §4 gives the ranges):
 see :class:`EstimationConfig`.
@@ -13,11 +16,12 @@ from __future__ import annotations
 import math
 import os
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, fields
-from typing import Any, Protocol
+from typing import Any, Literal, Protocol, TypeVar, cast
 
+import numba
 import numpy as np
-import scipy.sparse as sp
 from numpy.typing import ArrayLike, NDArray
 from scipy.linalg.blas import dtrsm
 from scipy.linalg.lapack import dpotrf
@@ -27,7 +31,6 @@ from jadsumo.ctm import (
     VEH_KM,
     CTMGrid,
     FloatArray,
-    FluxSensitivities,
     bands_from_sensitivities,
     check_cfl,
     ctm_step,
@@ -41,19 +44,33 @@ class EstimationConfig:
     """EKF noise levels, initial uncertainty and parameter bounds (SI units).
 
     All defaults are **proposed** (assumptions, not from the paper), inside the ranges of
-    models.md §4. They were checked with the twin experiment in ``tests/test_estimation.py``
-    (CTM truth, data noise half of R): from the UE and OE initial values v_fr ends within 0.35
-    m/s and ρ_cr,sag within 0.5 veh/km of the truth for 10 of 10 seeds. Settings tried there and
-    rejected: a smaller density process noise (0.3-0.5 veh/km per step) biases v_fr by up to
-    1 m/s because the instantaneous h(x) of eq. 10 does not match 60-s means near moving shocks;
-    a larger one (1.5-2 veh/km) costs density accuracy; a v_fr walk of 0.05 or 0.2 m/s per
-    period made no robust difference.
+    models.md §4. They were chosen on SUMO truth (ci-breakdown seeds 1-3 and the default
+    scenario seed 1, proper / UE / OE initial parameters, density RMSE of the EKF against the
+    open loop's; ``tests/test_da_on_sumo.py``) and checked with the twin experiment in
+    ``tests/test_estimation.py`` (CTM truth). What they rest on:
+
+    * ``observation = "period-mean"``: h is the mean of the model's loop outputs over the
+      period (:mod:`jadsumo.observation`), like the 60-s loop data. Against those data the
+      instantaneous h(x) of eq. 10 has a representation error of ≈ 320 veh/h rms in the flows
+      and 1.2 %-points in the occupancies while the road fills (ci-breakdown seed 1, open loop
+      with the proper parameters, first 10 min; period mean: 140 veh/h and 0.6 %-points); it
+      drove v_fr from 27 to 24.2 m/s within 3 min and left it at 25.5 m/s (loops: 26.9).
+    * Occupancy sd ``sqrt(occupancy_sd² + (occupancy_sd_rel·ô)²)``, ô the predicted occupancy:
+      the 60-s loop occupancy differs from L·(Edie density of its cell) by 0.2-0.4 %-points in
+      free flow, ≈ 0.15-0.3·o at 12-30 %, and by most of o in standing jams, where SUMO's
+      interval occupancy also leaves out the vehicles still on the loop at the end of the
+      period (mean reading 2 % for a true 57 %). With a constant R such readings erased the
+      estimated queue; ``occupancy_sd_rel`` 0.2 beat 0.1 and 0.3-0.5 (which destabilised ρ_cr).
+    * Flow sd 150 veh/h and density process sd 2 veh/km per step (the low and high ends of the
+      models.md ranges): 200-300 veh/h and 0.5-1 veh/km were worse in congestion on every run
+      checked; the random walks and the initial parameter sd made no difference.
 
     Attributes:
-        flow_sd_vps: Flow measurement sd [veh/s] (200 veh/h; Poisson counting noise over 60 s at
-            1800 veh/h alone is ≈ 330 veh/h; also covers the 60-s mean vs instantaneous flux).
-        occupancy_sd: Occupancy measurement sd [fraction] (1.5 %-points).
-        density_process_sd_vpm: Density process noise sd per forecast step [veh/m] (1 veh/km).
+        flow_sd_vps: Flow measurement sd [veh/s] (150 veh/h).
+        occupancy_sd: Occupancy measurement sd, constant part [fraction] (1.0 %-points).
+        occupancy_sd_rel: Occupancy measurement sd, part proportional to the predicted
+            occupancy [-] (0.2).
+        density_process_sd_vpm: Density process noise sd per forecast step [veh/m] (2 veh/km).
         v_fr_walk_sd_mps: Random-walk sd of v_fr per observation period [m/s] (0.1).
         rho_cr_walk_sd_vpm: Random-walk sd of each ρ_cr per observation period [veh/m]
             (0.1 veh/km).
@@ -66,11 +83,14 @@ class EstimationConfig:
             one must be < ρ_jam.
         observation_period_s: ΔT_m [s] (60); random-walk variances per forecast step are scaled
             by Δt_s/ΔT_m.
+        observation: ``"period-mean"`` (default) or ``"instantaneous"`` (h(x) at the analysis
+            time, eq. 10 read literally).
     """
 
-    flow_sd_vps: float = 200.0 * VEH_H
-    occupancy_sd: float = 0.015
-    density_process_sd_vpm: float = 1.0 * VEH_KM
+    flow_sd_vps: float = 150.0 * VEH_H
+    occupancy_sd: float = 0.01
+    occupancy_sd_rel: float = 0.2
+    density_process_sd_vpm: float = 2.0 * VEH_KM
     v_fr_walk_sd_mps: float = 0.1
     rho_cr_walk_sd_vpm: float = 0.1 * VEH_KM
     density_init_sd_vpm: float = 5.0 * VEH_KM
@@ -81,10 +101,17 @@ class EstimationConfig:
     rho_cr_min_vpm: float = 10.0 * VEH_KM
     rho_cr_max_vpm: float = 40.0 * VEH_KM
     observation_period_s: float = 60.0
+    observation: Literal["period-mean", "instantaneous"] = "period-mean"
 
     def __post_init__(self) -> None:
         for f in fields(self):
             value = getattr(self, f.name)
+            if f.name == "observation":
+                if value not in OBSERVATIONS:
+                    raise ValueError(
+                        f"estimation.observation: {value!r}, must be one of {list(OBSERVATIONS)}"
+                    )
+                continue
             strict = f.name in ("flow_sd_vps", "occupancy_sd", "observation_period_s")
             if not math.isfinite(value) or value < 0 or (strict and value == 0):
                 raise ValueError(
@@ -124,9 +151,24 @@ class EstimationConfig:
         sd0 = [self.v_fr_init_sd_mps, self.rho_cr_init_sd_vpm, self.rho_cr_init_sd_vpm]
         return np.diag(np.concatenate([np.full(n_cells, self.density_init_sd_vpm), sd0]) ** 2)
 
-    def measurement_noise_diag(self, n_loops: int) -> FloatArray:
-        """Diagonal of R for y = [flows, occupancies] (eq. 12), length 2m."""
-        return np.repeat([self.flow_sd_vps**2, self.occupancy_sd**2], n_loops)
+    def measurement_noise_diag(
+        self, n_loops: int, occupancy: ArrayLike | None = None
+    ) -> FloatArray:
+        """Diagonal of R for y = [flows, occupancies] (eq. 12), length 2m.
+
+        Without ``occupancy`` only the constant parts; with the m predicted occupancies
+        [fraction] the occupancy variances are ``occupancy_sd² + (occupancy_sd_rel·ô)²``
+        (negative predictions count as 0).
+        """
+        r = np.repeat([self.flow_sd_vps**2, self.occupancy_sd**2], n_loops)
+        if occupancy is not None and self.occupancy_sd_rel > 0:
+            o = np.maximum(np.asarray(occupancy, dtype=float).reshape(n_loops), 0.0)
+            r[n_loops:] += (self.occupancy_sd_rel * o) ** 2
+        return r
+
+
+OBSERVATIONS = ("period-mean", "instantaneous")
+"""Observation operators of :class:`EstimationConfig` (see :mod:`jadsumo.observation`)."""
 
 
 class Estimator(Protocol):
@@ -175,57 +217,199 @@ class Estimator(Protocol):
         ...
 
 
-class SparseTransition:
-    """F (eq. 9) as a CSR matrix with a fixed sparsity pattern, refilled every step.
+_F = TypeVar("_F", bound=Callable[..., Any])
 
-    F = [[T, G], [0, I]] with T tridiagonal and G the 3 parameter columns; a row's ρ_cr,nor
-    (ρ_cr,sag) entry can only be non-zero if a normal (sag) cell is within one cell of it, so the
-    pattern holds ≈ 5n entries. F P F^T = F (F P)^T (P symmetric) then costs O(n²) instead of
-    the dense O(n³); on the development machine ≈ 40 µs vs ≈ 90 µs for n = 100.
+
+def _njit(fn: _F) -> _F:
+    """``numba.njit`` (cached, no fastmath) that keeps the Python signature for type checkers."""
+    return cast(_F, numba.njit(cache=True, error_model="numpy")(fn))
+
+
+@_njit
+def _left_multiply(
+    sub: FloatArray,
+    diag: FloatArray,
+    sup: FloatArray,
+    g: FloatArray,
+    a: FloatArray,
+    out: FloatArray,
+) -> None:
+    """``out = F a`` for F = [[T, G], [0, I]] (T tridiagonal: sub, diag, sup; G = g.T, (n, 3))."""
+    n = diag.shape[0]
+    k = a.shape[1]
+    for i in range(n):
+        s_i, d_i, u_i = sub[i], diag[i], sup[i]
+        g0, g1, g2 = g[0, i], g[1, i], g[2, i]
+        lo = i - 1 if i > 0 else i  # s_i = 0 at i = 0 (no cell upstream)
+        hi = i + 1 if i < n - 1 else i  # u_i = 0 at i = n-1
+        for col in range(k):
+            out[i, col] = (
+                s_i * a[lo, col]
+                + d_i * a[i, col]
+                + u_i * a[hi, col]
+                + g0 * a[n, col]
+                + g1 * a[n + 1, col]
+                + g2 * a[n + 2, col]
+            )
+    for i in range(n, n + 3):
+        for col in range(k):
+            out[i, col] = a[i, col]
+
+
+@_njit
+def _ekf_forecast(
+    x: FloatArray,
+    p: FloatArray,
+    acc_c: FloatArray,
+    acc_s: FloatArray,
+    acc_y: FloatArray,
+    q_diag: FloatArray,
+    inflow: float,
+    sag: NDArray[np.bool_],
+    rho_jam: float,
+    dt_dx: float,
+    loops: NDArray[np.int_],
+    cells: NDArray[np.int_],
+    l_eff: float,
+    accumulate: bool,
+) -> None:
+    """One EKF forecast in place: x ← f(x) clamped, P ← F P F^T + Q, and (``accumulate``)
+    the period-mean accumulators (see :class:`EKFEstimator`).
+
+    The fluxes and their derivatives repeat :func:`jadsumo.ctm.flux_sensitivities` operation
+    by operation (same branches, ties and rounding), so the state equals ``ctm_step`` bit for
+    bit; F is :func:`jadsumo.ctm.bands_from_sensitivities`.
     """
+    n = sag.shape[0]
+    dim = n + 3
+    m = loops.shape[0]
+    v = float(x[n])
+    f = np.empty(n + 1)
+    d_up = np.empty(n + 1)
+    d_dn = np.empty(n + 1)
+    d_th = np.empty((n + 1, 3))
+    for j in range(n + 1):
+        if j == 0:
+            u0, u1, u2, u_sag = inflow, 0.0, 0.0, 0.0
+        else:
+            rc = float(x[n + 2] if sag[j - 1] else x[n + 1])
+            free = v * float(x[j - 1])
+            qc = v * rc
+            u0 = free if free <= qc else qc
+            u1 = v if free <= qc else 0.0
+            u2 = v - u1
+            u_sag = 1.0 if sag[j - 1] else 0.0
+        if j == n:
+            w0, w1, w2, w_sag = np.inf, 0.0, 0.0, 0.0
+        else:
+            rc = float(x[n + 2] if sag[j] else x[n + 1])
+            qc = v * rc
+            inv_gap = 1.0 / (rho_jam - rc)
+            room = rho_jam - float(x[j])
+            w = qc * inv_gap
+            cong = w * room
+            if cong < qc:
+                d_rc = (v * rho_jam) * inv_gap
+                d_rc *= inv_gap
+                d_rc *= room
+                w0, w1, w2 = cong, -w, d_rc
+            else:
+                w0, w1, w2 = qc, 0.0, v
+            w_sag = 1.0 if sag[j] else 0.0
+        if u0 <= w0:
+            f[j], d_up[j], d_dn[j], a2, a_sag = u0, u1, 0.0, u2, u_sag
+            d_th[j, 0] = 0.0 if j == 0 else f[j] / v
+        else:
+            f[j], d_up[j], d_dn[j], a2, a_sag = w0, 0.0, w1, w2, w_sag
+            d_th[j, 0] = f[j] / v
+        d_th[j, 2] = a2 * a_sag
+        d_th[j, 1] = a2 - d_th[j, 2]
 
-    def __init__(self, grid: CTMGrid) -> None:
-        n = grid.n_cells
-        i = np.arange(n)
-        nor = np.pad(~grid.is_sag, 1)
-        sag = np.pad(grid.is_sag, 1)
-        mask = np.ones((n, 6), dtype=bool)
-        mask[0, 0] = False
-        mask[-1, 2] = False
-        mask[:, 4] = nor[:-2] | nor[1:-1] | nor[2:]
-        mask[:, 5] = sag[:-2] | sag[1:-1] | sag[2:]
-        cols = np.stack([i - 1, i, i + 1, *(np.full(n, n + k) for k in range(3))], axis=1)
-        indices = np.concatenate([cols[mask], [n, n + 1, n + 2]])
-        counts = np.concatenate([mask.sum(axis=1), [1, 1, 1]])
-        indptr = np.concatenate([[0], np.cumsum(counts)])
-        # CSR stores row by row; the bands are kept as 6 contiguous rows (sub, diag, sup, θ
-        # columns), so the data vector is a fixed gather from them.
-        self._gather = (np.arange(6)[None, :] * n + i[:, None])[mask]
-        self._bands = np.zeros((6, n))
-        self.matrix = sp.csr_array((np.ones(indices.size), indices, indptr), shape=(n + 3, n + 3))
-        self._data = self.matrix.data[: self._gather.size]
+    if accumulate:  # loop flows at the state before the step: rows A, D += A δx
+        ap = np.empty((m, dim))
+        ac = np.empty((m, 2 * m))
+        for r in range(m):
+            b = loops[r]
+            cu = d_up[b] if b > 0 else 0.0
+            cd = d_dn[b] if b < n else 0.0
+            bu = b - 1 if b > 0 else n
+            bd = b if b < n else n
+            t0, t1, t2 = d_th[b, 0], d_th[b, 1], d_th[b, 2]
+            for col in range(dim):
+                ap[r, col] = (
+                    cu * p[bu, col]
+                    + cd * p[bd, col]
+                    + t0 * p[n, col]
+                    + t1 * p[n + 1, col]
+                    + t2 * p[n + 2, col]
+                )
+            for col in range(2 * m):
+                ac[r, col] = (
+                    cu * acc_c[bu, col]
+                    + cd * acc_c[bd, col]
+                    + t0 * acc_c[n, col]
+                    + t1 * acc_c[n + 1, col]
+                    + t2 * acc_c[n + 2, col]
+                )
+        for r in range(m):
+            for col in range(2 * m):
+                acc_s[r, col] += ac[r, col]
+                acc_s[col, r] += ac[r, col]
+        for r in range(m):
+            for r2 in range(m):
+                b = loops[r2]
+                cu = d_up[b] if b > 0 else 0.0
+                cd = d_dn[b] if b < n else 0.0
+                bu = b - 1 if b > 0 else n
+                bd = b if b < n else n
+                acc_s[r, r2] += (
+                    cu * ap[r, bu]
+                    + cd * ap[r, bd]
+                    + d_th[b, 0] * ap[r, n]
+                    + d_th[b, 1] * ap[r, n + 1]
+                    + d_th[b, 2] * ap[r, n + 2]
+                )
+            for col in range(dim):
+                acc_c[col, r] += ap[r, col]
+            acc_y[r] += f[loops[r]]
 
-    def fill(self, sens: FluxSensitivities, dt_dx: float) -> None:
-        """Write F for the flux sensitivities ``sens`` into the fixed pattern.
-
-        Same values as ``bands_from_sensitivities(sens, grid).dense()``, without temporaries.
-        """
-        w = self._bands
-        d_up, d_dn = sens.d_up, sens.d_dn
-        np.multiply(d_up[:-1], dt_dx, out=w[0])
-        np.subtract(d_dn[:-1], d_up[1:], out=w[1])
-        w[1] *= dt_dx
-        w[1] += 1.0
-        np.multiply(d_dn[1:], -dt_dx, out=w[2])
-        np.subtract(sens.d_theta[:-1].T, sens.d_theta[1:].T, out=w[3:])
-        w[3:] *= dt_dx
-        np.take(w, self._gather, out=self._data)
-
-    def propagate(self, p: FloatArray) -> FloatArray:
-        """F P F^T for a symmetric P."""
-        f = self.matrix
-        out: FloatArray = f @ (f @ p).T
-        return out
+    sub = np.empty(n)
+    diag = np.empty(n)
+    sup = np.empty(n)
+    g = np.empty((3, n))
+    for i in range(n):
+        sub[i] = dt_dx * d_up[i]
+        diag[i] = (d_dn[i] - d_up[i + 1]) * dt_dx + 1.0
+        sup[i] = d_dn[i + 1] * -dt_dx
+        for k in range(3):
+            g[k, i] = (d_th[i, k] - d_th[i + 1, k]) * dt_dx
+        rho = x[i] + dt_dx * (f[i] - f[i + 1])
+        rho = 0.0 if rho < 0.0 else rho  # np.maximum(rho, 0), then np.minimum(·, ρ_jam)
+        x[i] = rho_jam if rho > rho_jam else rho
+    # P ← F P F^T = F (F P)^T (P symmetric), C ← F C
+    fp = np.empty((dim, dim))
+    _left_multiply(sub, diag, sup, g, p, fp)
+    _left_multiply(sub, diag, sup, g, np.ascontiguousarray(fp.T), p)
+    for i in range(dim):
+        p[i, i] += q_diag[i]
+    if accumulate:
+        fc = np.empty((dim, 2 * m))
+        _left_multiply(sub, diag, sup, g, acc_c, fc)
+        acc_c[:, :] = fc
+        # loop occupancies at the state after the step: rows L·e_cell
+        for r in range(m):
+            c_r = cells[r]
+            for col in range(2 * m):
+                a = l_eff * acc_c[c_r, col]
+                acc_s[m + r, col] += a
+                acc_s[col, m + r] += a
+        for r in range(m):
+            c_r = cells[r]
+            for r2 in range(m):
+                acc_s[m + r, m + r2] += l_eff * l_eff * p[c_r, cells[r2]]
+            for col in range(dim):
+                acc_c[col, m + r] += l_eff * p[c_r, col]
+            acc_y[m + r] += l_eff * x[c_r]
 
 
 def _check_theta0(theta0: FloatArray, config: EstimationConfig, rho_jam: float) -> None:
@@ -309,20 +493,42 @@ class EKFEstimator(_CTMEstimatorBase):
     """EKF-CTM with joint parameter estimation (paper eqs. 7-12).
 
     Forecast (every Δt_s): x⁻ = f(x⁺) (sag CTM), P⁻ = F P⁺ F^T + Q with the analytic Jacobian
-    F, densities clamped to [0, ρ_jam]. Analysis (end of each ΔT_m):
-    K = P⁻H^T (H P⁻H^T + R)^-1 by a Cholesky solve, x⁺ = x⁻ + K(y − h(x⁻)), Joseph form
-    P⁺ = (I−KH)P⁻(I−KH)^T + KRK^T (eq. 11 in its numerically stable form, as filterpy), then
-    symmetrised; densities clamped to [0, ρ_jam] and θ to the configured bounds.
+    F, densities clamped to [0, ρ_jam]. Analysis (end of each ΔT_m) with the usable loop data:
+    gain K = C S^-1 by a Cholesky solve, x⁺ = x⁻ + K(y − ŷ), and the Joseph form
+    P⁺ = P⁻ − K C^T − C K^T + K S K^T (= (I−KH)P⁻(I−KH)^T + KRK^T when C = P⁻H^T, eq. 11 in
+    its numerically stable form, as filterpy), then symmetrised; densities clamped to
+    [0, ρ_jam] and θ to the configured bounds. R is diagonal; its occupancy entries grow with
+    the predicted occupancy (:meth:`EstimationConfig.measurement_noise_diag`).
+
+    The prediction ŷ, the innovation covariance S − R and the cross-covariance C between the
+    state and ŷ depend on the observation operator:
+
+    * ``"instantaneous"``: ŷ = h(x⁻), C = P⁻H^T, S = H P⁻H^T + R (eqs. 10-12).
+    * ``"period-mean"`` (default): ŷ = h̄ = (1/N)·Σ_j h_j, the mean over the period's N
+      forecasts of the loop flows (fluxes of steps 1..N) and occupancies (after steps 1..N),
+      linearised as D = ŷ + (1/N)·Σ_j H_j δx_j. During the forecasts the EKF accumulates
+      C = Cov(δx, D) and S − R = Cov(D) with the recursion (A_j: the rows H_j of the outputs
+      taken at step j, P_j the forecast covariance there)::
+
+          S ← S + A_j C + (A_j C)^T + A_j P_j A_j^T,   C ← C + P_j A_j^T   (output at x_j)
+          C ← F_j C                                                         (with P ← F P F^T + Q)
+
+      This is the exact Kalman update of the end-of-period state by a measurement of the
+      linearised trajectory (a linear model gives the Kalman filter on the state augmented
+      with D; ``tests/test_estimation.py`` checks it against filterpy); the state, its
+      parameters and the analysis times stay those of the paper. An analysis without a
+      forecast since the last one falls back to the instantaneous h.
 
     Args:
         grid: CTM grid.
         rho_jam: Jam density [veh/m] (known, not estimated).
         theta0: Initial [v_fr, ρ_cr,nor, ρ_cr,sag] (the "ini" values of the paper).
         layout: Loops.
-        config: Noise levels and bounds.
+        config: Noise levels, bounds and observation operator.
         rho0: Initial densities [veh/m]; default an empty road.
-        structured: Use the O(n²) F P F^T of :class:`SparseTransition` (True, faster) or the
-            dense product (False; kept for benchmarks and tests).
+        structured: Forecast with the compiled kernel that exploits F = [[tridiagonal, 3
+            columns], [0, I]] (True, fast: O(n²) per step) or with dense numpy products (False;
+            the reference implementation, kept for tests and benchmarks).
     """
 
     def __init__(
@@ -337,55 +543,115 @@ class EKFEstimator(_CTMEstimatorBase):
         structured: bool = True,
     ) -> None:
         super().__init__(grid, rho_jam, theta0, layout, config, rho0)
-        self._p = config.initial_covariance(grid.n_cells)
+        n = grid.n_cells
+        m = layout.n_loops
+        self._p = config.initial_covariance(n)
         self._q = config.process_noise_diag(grid)
-        self._r = config.measurement_noise_diag(layout.n_loops)
         self._obs = ObservationModel(grid, self.rho_jam, layout)
-        self._lo = np.concatenate([np.zeros(grid.n_cells), config.lower])
-        self._hi = np.concatenate([np.full(grid.n_cells, self.rho_jam), config.upper])
-        self._transition = SparseTransition(grid) if structured else None
+        self._lo = np.concatenate([np.zeros(n), config.lower])
+        self._hi = np.concatenate([np.full(n, self.rho_jam), config.upper])
+        self._structured = structured
+        self._period_mean = config.observation == "period-mean"
+        self._loops = np.ascontiguousarray(layout.boundary_index, dtype=np.int64)
+        self._cells = np.ascontiguousarray(layout.occupancy_cell(n), dtype=np.int64)
+        self._sag = np.ascontiguousarray(grid.is_sag)
+        self._acc_c = np.zeros((n + 3, 2 * m))
+        self._acc_s = np.zeros((2 * m, 2 * m))
+        self._acc_y = np.zeros(2 * m)
+        self._n_acc = 0
         self.last_innovation: FloatArray = np.zeros(0)
-        """y − h(x⁻) of the used measurements at the last analysis."""
+        """y − ŷ of the used measurements at the last analysis."""
 
     def forecast(self, inflow_vps: float) -> None:
         """One Δt_s forecast (eqs. 8-9); a non-finite inflow repeats the last one."""
-        n = self.grid.n_cells
-        x = self._x
-        c = self.grid.dt_dx
-        sens = flux_sensitivities(
-            x[:n], x[n:], self.grid, self.rho_jam, self._inflow_or_last(inflow_vps)
-        )
-        rho_next = x[:n] + c * (sens.f[:-1] - sens.f[1:])
-        if self._transition is not None:
-            self._transition.fill(sens, c)
-            p = self._transition.propagate(self._p)
+        inflow = self._inflow_or_last(inflow_vps)
+        if self._structured:
+            _ekf_forecast(
+                self._x,
+                self._p,
+                self._acc_c,
+                self._acc_s,
+                self._acc_y,
+                self._q,
+                inflow,
+                self._sag,
+                self.rho_jam,
+                self.grid.dt_dx,
+                self._loops,
+                self._cells,
+                self.layout.l_eff_m,
+                self._period_mean,
+            )
         else:
-            f = bands_from_sensitivities(sens, self.grid).dense()
-            p = f @ self._p @ f.T
-        p.reshape(-1)[:: p.shape[0] + 1] += self._q
-        self._p = p
-        np.minimum(np.maximum(rho_next, 0.0, out=rho_next), self.rho_jam, out=x[:n])
+            self._forecast_dense(inflow)
+        self._n_acc += 1
         self.n_forecasts += 1
+
+    def _forecast_dense(self, inflow: float) -> None:
+        """Reference forecast with dense matrices (same result as the kernel)."""
+        n = self.grid.n_cells
+        m = self.layout.n_loops
+        x = self._x
+        sens = flux_sensitivities(x[:n], x[n:], self.grid, self.rho_jam, inflow)
+        if self._period_mean:
+            a = np.zeros((2 * m, n + 3))
+            a[:m] = self._obs.flow_jacobian(sens)
+            self._accumulate(a, np.concatenate([sens.f[self._loops], np.zeros(m)]))
+        rho_next = x[:n] + self.grid.dt_dx * (sens.f[:-1] - sens.f[1:])
+        f = bands_from_sensitivities(sens, self.grid).dense()
+        self._p = f @ self._p @ f.T + np.diag(self._q)
+        self._acc_c = f @ self._acc_c
+        np.minimum(np.maximum(rho_next, 0.0), self.rho_jam, out=x[:n])
+        if self._period_mean:
+            a = np.zeros((2 * m, n + 3))
+            a[m + np.arange(m), self._cells] = self.layout.l_eff_m
+            self._accumulate(a, np.concatenate([np.zeros(m), a[m:, :n] @ x[:n]]))
+
+    def _accumulate(self, a: FloatArray, y: FloatArray) -> None:
+        """D += A δx with outputs ``y``: S += A C + (A C)^T + A P A^T, C += P A^T."""
+        ac = a @ self._acc_c
+        self._acc_s += ac + ac.T + a @ self._p @ a.T
+        self._acc_c += self._p @ a.T
+        self._acc_y += y
+
+    def _reset_accumulators(self) -> None:
+        self._acc_c.fill(0.0)
+        self._acc_s.fill(0.0)
+        self._acc_y.fill(0.0)
+        self._n_acc = 0
+
+    def predicted_observation(self) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """ŷ, C = Cov(x, ŷ) and Cov(ŷ) (without R) that the next analysis would use.
+
+        Period mean over the forecasts since the last analysis (instantaneous h(x⁻) if there
+        were none, or with ``observation = "instantaneous"``).
+        """
+        if self._period_mean and self._n_acc > 0:
+            k = float(self._n_acc)
+            s = self._acc_s / (k * k)
+            return self._acc_y / k, self._acc_c / k, 0.5 * (s + s.T)
+        hx, h = self._obs.evaluate(self._x, self._inflow)
+        c = self._p @ h.T
+        return hx, c, h @ c
 
     def analyse(self, y: NDArray[np.float64], mask: NDArray[np.bool_]) -> None:
         """Analysis with the usable loop data (eqs. 10-12); skipped if nothing is usable.
 
-        With C = P⁻H^T and S = HC + R = LL^T (Cholesky), the gain K = C S^-1 comes from two
-        triangular solves. The Joseph form is evaluated expanded,
-        (I−KH)P(I−KH)^T + KRK^T = P − KC^T − CK^T + KSK^T = P + A + A^T with A = K(KS/2 − C)^T,
-        which is the same matrix for any K but costs O(n²m) instead of O(n³).
+        With S = Cov(ŷ) + R = LL^T (Cholesky), the gain K = C S^-1 comes from two triangular
+        solves. The Joseph form is evaluated expanded, P − KC^T − CK^T + KSK^T = P + A + A^T
+        with A = K(KS/2 − C)^T, which costs O(n²m) instead of O(n³). Either way the period's
+        accumulators are reset: the next analysis averages over its own period.
         """
         ya, use = self._usable(y, mask)
         if not use.any():
             self.last_innovation = np.zeros(0)
+            self._reset_accumulators()
             return
-        hx, h_full = self._obs.evaluate(self._x, self._inflow)
-        h = h_full[use]
-        r = self._r[use]
-        p = self._p
-        c = p @ h.T
-        s = h @ c
-        s.ravel()[:: s.shape[0] + 1] += r
+        m = self.layout.n_loops
+        hx, c_full, s_full = self.predicted_observation()
+        c = c_full[:, use]
+        s = s_full[np.ix_(use, use)]
+        s.ravel()[:: s.shape[0] + 1] += self.config.measurement_noise_diag(m, hx[m:])[use]
         chol, info = dpotrf(s, lower=1, clean=1)
         if info != 0:
             raise np.linalg.LinAlgError(f"innovation covariance not positive definite ({info})")
@@ -393,12 +659,13 @@ class EKFEstimator(_CTMEstimatorBase):
         innovation = ya[use] - hx[use]
         x = self._x + k @ innovation
         a = k @ (0.5 * (k @ s) - c).T
-        p = p + a
+        p = self._p + a
         p += a.T
         self._p = 0.5 * (p + p.T)
         self._x = np.clip(x, self._lo, self._hi)
         self.last_innovation = innovation
         self.n_analyses += 1
+        self._reset_accumulators()
 
     @property
     def density_sd(self) -> FloatArray:
@@ -479,12 +746,15 @@ def make_estimator(
 def bench_estimator(n_cells: int = 100, periods: int = 50) -> dict[str, Any]:
     """Median wall times [ms] of the EKF on a synthetic congested run (structured and dense).
 
+    Default configuration (period-mean h). The compiled kernel is called once before timing,
+    so its compilation (or loading from the cache) is not counted.
+
     Returns:
         ``forecast_ms``, ``analysis_ms``, ``period_ms`` (one ΔT_m = 20 forecasts + 1 analysis)
-        for the structured F P F^T, the same with a ``dense_`` prefix (dense F P F^T), plus
-        ``n_cells``, ``periods``, ``forecasts_per_period`` and the ``OPENBLAS_NUM_THREADS``
-        environment value (multi-threaded BLAS on small matrices is much slower when the CPUs
-        are shared; the structured forecast does not use BLAS).
+        for the compiled structured forecast, the same with a ``dense_`` prefix (dense numpy
+        reference), plus ``n_cells``, ``periods``, ``forecasts_per_period`` and the
+        ``OPENBLAS_NUM_THREADS`` environment value (multi-threaded BLAS on small matrices is
+        much slower when the CPUs are shared; the structured forecast does not use BLAS).
     """
     grid = CTMGrid(100.0, n_cells, 3.0, sag_from_cell=int(0.86 * n_cells))
     rho_jam = 142.9 * VEH_KM
@@ -510,6 +780,7 @@ def bench_estimator(n_cells: int = 100, periods: int = 50) -> dict[str, Any]:
         "forecasts_per_period": per,
         "openblas_num_threads": os.environ.get("OPENBLAS_NUM_THREADS"),
     }
+    EKFEstimator(grid, rho_jam, true_theta, layout, config).forecast(0.0)  # compile / load
     for prefix, structured in (("", True), ("dense_", False)):
         ekf = EKFEstimator(
             grid,

@@ -6,15 +6,35 @@ Loops sit on CTM cell boundaries. For ``m`` loops the measurement vector is::
 
 in the order of ``LoopLayout.boundary_index``.
 
-* **Flow** at boundary b is the CTM flux f_b of the current state (``ctm.fluxes``).
+* **Flow** at boundary b is the CTM flux f_b (``ctm.fluxes``).
 * **Occupancy** at boundary b is ``L_eff · ρ`` of the cell just *downstream* of the boundary (cell
-  b; at the exit boundary b = n, the last cell). SUMO's E1 loop reports time occupancy over the
-  vehicle length only (detector length ≈ 0): o = Σ(L/v_k)/T = q·L/v = ρ·L. So ``l_eff_m`` is the
-  (mean) vehicle length, not vehicle + detector length.
+  b; at the exit boundary b = n, the last cell). A loop's time occupancy is o = Σ(L/v_k)/T =
+  q·L/v = ρ·L (detector length ≈ 0), so ``l_eff_m`` is the (mean) vehicle length, not vehicle +
+  detector length. Checked against the SUMO trajectories: the loop's 60-s occupancy equals
+  L·(Edie density of the cell over the period) to 0.2-0.4 %-points in free flow, but its error
+  grows with congestion (≈ 0.15-0.3·o at 12-30 % occupancy, where a 100-m cell average is not
+  the density at one point) and in standing jams SUMO's interval occupancy
+  (``getLastIntervalOccupancy``) leaves out the vehicles still standing on the loop when the
+  period ends, so it reads far too low there. The EKF's R therefore grows with the predicted
+  occupancy (:class:`jadsumo.estimation.EstimationConfig`).
 * **Entrance flow** (a loop on boundary 0) is the CTM's upstream boundary input, so it is *not*
   assimilated: ``LoopLayout.assimilated`` is False for it. Using it both as input and as
   measurement would count it twice (and f_0 = min(inflow, R_0) carries no information about the
   state when the road is not congested at the entrance). The entrance occupancy is assimilated.
+
+Two versions of h:
+
+* **instantaneous** (paper eq. 10 read literally): h(x) at the analysis time —
+  :func:`observe`, :func:`observe_jacobian`, :class:`ObservationModel`.
+* **period mean** (what the loops report): the mean over the period's N forecast steps of the
+  flows (the fluxes used by steps 1..N, so their mean is exactly the number of vehicles the
+  model moves across the boundary in the period / ΔT_m) and of L·ρ after steps 1..N —
+  :func:`observe_period_mean` and its Jacobian w.r.t. the state at the *start* of the period,
+  H̄ = (1/N)·Σ_j H_j·Φ_j (Φ_j = F_j−1…F_0), :func:`observe_period_mean_jacobian`. The EKF
+  does not form H̄: it accumulates the same linearisation during the forecasts as
+  cross-covariances (see :class:`jadsumo.estimation.EKFEstimator`). On 60-s loop data the
+  instantaneous h is a poor match wherever the traffic changes within a minute (a platoon
+  front, an inflow change: the end-of-period flux is not the period's count).
 """
 
 from __future__ import annotations
@@ -25,7 +45,13 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from jadsumo.ctm import CTMGrid, FloatArray, flux_sensitivities
+from jadsumo.ctm import (
+    CTMGrid,
+    FloatArray,
+    FluxSensitivities,
+    bands_from_sensitivities,
+    flux_sensitivities,
+)
 
 
 @dataclass(frozen=True, eq=False)
@@ -119,10 +145,41 @@ class ObservationModel:
         y[:m] = sens.f[self._b]
         np.multiply(rho[self._cell], self.layout.l_eff_m, out=y[m:])
         h = self._h0.copy()
+        h[:m] = self.flow_jacobian(sens)
+        return y, h
+
+    def flow_jacobian(self, sens: FluxSensitivities) -> FloatArray:
+        """∂(loop flows)/∂x, shape (m, n+3), from the flux sensitivities of the CTM."""
+        n = self.grid.n_cells
+        h = np.zeros((self._m, n + 3))
         h[self._up_rows, self._up_cols] = sens.d_up[self._up_b]
         h[self._dn_rows, self._dn_cols] = sens.d_dn[self._dn_b]
-        h[:m, n:] = sens.d_theta[self._b]
-        return y, h
+        h[:, n:] = sens.d_theta[self._b]
+        return h
+
+    def period_mean(
+        self, x0: FloatArray, inflow_vps: float, n_steps: int, *, jacobian: bool = True
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Period-mean h̄, H̄ = ∂h̄/∂x0 (zeros unless ``jacobian``) and the end state (see the
+        module doc); no clamping."""
+        if n_steps < 1:
+            raise ValueError(f"n_steps: {n_steps!r}, must be >= 1")
+        n = self.grid.n_cells
+        m = self._m
+        x = np.array(x0, dtype=float)
+        phi = np.eye(n + 3)
+        y = np.zeros(2 * m)
+        h = np.zeros((2 * m, n + 3))
+        for _ in range(n_steps):
+            sens = flux_sensitivities(x[:n], x[n:], self.grid, self.rho_jam, inflow_vps)
+            y[:m] += sens.f[self._b]
+            x[:n] += self.grid.dt_dx * (sens.f[:-1] - sens.f[1:])
+            y[m:] += self.layout.l_eff_m * x[:n][self._cell]
+            if jacobian:
+                h[:m] += self.flow_jacobian(sens) @ phi
+                phi = bands_from_sensitivities(sens, self.grid).dense() @ phi
+                h[m:] += self.layout.l_eff_m * phi[self._cell]
+        return y / n_steps, h / n_steps, x
 
 
 def observe_with_jacobian(
@@ -156,3 +213,34 @@ def observe_jacobian(
     """Analytic H = ∂h/∂x (paper eq. 11-12), shape (2m, n+3); flow rows follow the active
     branch of f_b = min(S_b−1, R_b), occupancy rows are L_eff at the observed cell."""
     return observe_with_jacobian(x, grid, rho_jam, layout, inflow_vps)[1]
+
+
+def observe_period_mean(
+    x0: ArrayLike,
+    grid: CTMGrid,
+    rho_jam: float,
+    layout: LoopLayout,
+    inflow_vps: float,
+    n_steps: int,
+) -> FloatArray:
+    """Period-mean loop data h̄(x0) of the N = ``n_steps`` CTM steps that start at ``x0``.
+
+    ``[mean flux at each loop over steps 1..N (veh/s), mean L_eff·ρ_cell(b) after steps 1..N]``
+    with the constant ``inflow_vps`` [veh/s] and no clamping (numpy reference; the EKF
+    accumulates the same quantities during its forecasts).
+    """
+    model = ObservationModel(grid, rho_jam, layout)
+    return model.period_mean(np.asarray(x0, float), inflow_vps, n_steps, jacobian=False)[0]
+
+
+def observe_period_mean_jacobian(
+    x0: ArrayLike,
+    grid: CTMGrid,
+    rho_jam: float,
+    layout: LoopLayout,
+    inflow_vps: float,
+    n_steps: int,
+) -> FloatArray:
+    """Analytic H̄ = ∂h̄/∂x0 = (1/N)·Σ_j H_j·Φ_j, shape (2m, n+3) (see the module doc)."""
+    model = ObservationModel(grid, rho_jam, layout)
+    return model.period_mean(np.asarray(x0, float), inflow_vps, n_steps)[1]

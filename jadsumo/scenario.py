@@ -118,9 +118,9 @@ class Estimation:
     """EKF settings (noise levels are proposed defaults, see reference/models.md §4)."""
 
     method: Literal["ekf", "open-loop"] = "ekf"
-    flow_sd_veh_h: float = 200.0
-    occupancy_sd_pct: float = 1.5
-    density_process_sd_veh_km: float = 1.0
+    flow_sd_veh_h: float = 150.0
+    occupancy_sd_pct: float = 1.0
+    density_process_sd_veh_km: float = 2.0
     v_fr_walk_sd_mps: float = 0.1
     rho_cr_walk_sd_veh_km: float = 0.1
     density_init_sd_veh_km: float = 5.0

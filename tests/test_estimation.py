@@ -25,11 +25,16 @@ from jadsumo.estimation import (
     EKFEstimator,
     EstimationConfig,
     OpenLoopEstimator,
-    SparseTransition,
     bench_estimator,
     make_estimator,
 )
-from jadsumo.observation import LoopLayout, observe, observe_jacobian
+from jadsumo.observation import (
+    LoopLayout,
+    observe,
+    observe_jacobian,
+    observe_period_mean,
+    observe_period_mean_jacobian,
+)
 
 FloatArray = NDArray[np.float64]
 RHO_JAM = 142.9 * VEH_KM
@@ -39,6 +44,8 @@ OE = np.array([24.0, 26.0 * VEH_KM, 15.0 * VEH_KM])
 GRID = CTMGrid.from_road(10_000.0, 100.0, 3.0, 8_600.0)
 LAYOUT = LoopLayout.every(GRID, 500.0, l_eff_m=4.0)
 PER = 20  # forecasts per 60-s observation period
+# the paper's eq. 10 read literally, with a constant R: the setting of the reduction tests
+INSTANT = dataclasses.replace(EstimationConfig(), observation="instantaneous", occupancy_sd_rel=0.0)
 
 
 def _assert_cov_close(actual: FloatArray, desired: FloatArray, tol: float) -> None:
@@ -96,25 +103,97 @@ def test_observation_jacobian_matches_central_differences(state: str) -> None:
     assert np.count_nonzero(h[1]) == 2  # free-flow flow row: ∂/∂ρ_upstream = v, ∂/∂v = ρ
 
 
+@pytest.mark.parametrize("state", ["free", "queue"])
+def test_period_mean_observation_jacobian_matches_central_differences(state: str) -> None:
+    n = GRID.n_cells
+    rho = np.full(n, 12.0 * VEH_KM) if state == "free" else _queue_state()
+    rho = rho * np.random.default_rng(4).uniform(0.97, 1.03, n)
+    x = np.concatenate([rho, TRUE])
+    h = observe_period_mean_jacobian(x, GRID, RHO_JAM, LAYOUT, 0.45, PER)
+    scale = np.concatenate([np.full(n, 0.02), [27.0, 0.02, 0.02]])
+    fd = np.empty_like(h)
+    for j in range(n + 3):
+        e = np.zeros(n + 3)
+        e[j] = 1e-6 * scale[j]
+        fd[:, j] = (
+            observe_period_mean(x + e, GRID, RHO_JAM, LAYOUT, 0.45, PER)
+            - observe_period_mean(x - e, GRID, RHO_JAM, LAYOUT, 0.45, PER)
+        ) / (2e-6 * scale[j])
+    np.testing.assert_allclose(h, fd, rtol=1e-6, atol=1e-8)
+    # the period mean of a free-flow state: flows and occupancies of the whole period
+    y = observe_period_mean(x, GRID, RHO_JAM, LAYOUT, 0.45, 1)
+    x1 = np.concatenate([ctm_step(rho, TRUE, GRID, RHO_JAM, 0.45), TRUE])
+    m = LAYOUT.n_loops
+    np.testing.assert_array_equal(y[:m], observe(x, GRID, RHO_JAM, LAYOUT, 0.45)[:m])
+    np.testing.assert_allclose(y[m:], observe(x1, GRID, RHO_JAM, LAYOUT, 0.45)[m:], rtol=1e-15)
+
+
+def test_period_mean_accumulators_equal_the_analytic_linearisation() -> None:
+    """Q = 0: the EKF's ŷ, Cov(x_N, ŷ) and Cov(ŷ) after a period are h̄(x0), Φ P0 H̄^T and
+    H̄ P0 H̄^T with H̄ = ∂h̄/∂x0 and Φ = F_N−1…F_0 (a queue at the sag, joint parameters)."""
+    cfg = dataclasses.replace(
+        EstimationConfig(), density_process_sd_vpm=0.0, v_fr_walk_sd_mps=0.0, rho_cr_walk_sd_vpm=0.0
+    )
+    n = GRID.n_cells
+    rng = np.random.default_rng(8)
+    theta0 = np.array([26.0, 22.0 * VEH_KM, 17.0 * VEH_KM])
+    x0 = np.concatenate([_queue_state() * rng.uniform(0.97, 1.03, n), theta0])
+    a = rng.normal(size=(n + 3, n + 3))
+    p0 = a @ a.T * 1e-6
+    est = EKFEstimator(GRID, RHO_JAM, theta0, LAYOUT, cfg, x0[:n])
+    est._p = p0.copy()
+    phi = np.eye(n + 3)
+    x = x0.copy()
+    for _ in range(PER):
+        est.forecast(0.45)
+        phi = ctm_jacobian(x[:n], x[n:], GRID, RHO_JAM, 0.45) @ phi
+        x[:n] = ctm_step(x[:n], x[n:], GRID, RHO_JAM, 0.45)
+    y_hat, c, s = est.predicted_observation()
+    h = observe_period_mean_jacobian(x0, GRID, RHO_JAM, LAYOUT, 0.45, PER)
+    np.testing.assert_allclose(est.state, x, rtol=1e-12)
+    np.testing.assert_allclose(
+        y_hat, observe_period_mean(x0, GRID, RHO_JAM, LAYOUT, 0.45, PER), rtol=1e-12
+    )
+    for got, want in ((c, phi @ p0 @ h.T), (s, h @ p0 @ h.T)):
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-10 * np.abs(want).max())
+
+
 # --- structured forecast ----------------------------------------------------------------------
 
 
 @pytest.mark.parametrize("sag_m", [0.0, 8_600.0, 10_000.0])
-def test_structured_covariance_forecast_equals_dense(sag_m: float) -> None:
+def test_compiled_forecast_equals_dense_reference(sag_m: float) -> None:
+    """One forecast from a random SPD P and random period accumulators: the compiled kernel
+    and the dense numpy reference give the same state, P, C, Cov(D) and mean outputs."""
     grid = CTMGrid.from_road(10_000.0, 100.0, 3.0, sag_m)
     rng = np.random.default_rng(5)
-    a = rng.normal(size=(103, 103))
-    p = a @ a.T * 1e-5
-    trans = SparseTransition(grid)
+    m = LAYOUT.n_loops
+    a = rng.normal(size=(103 + 2 * m, 103 + 2 * m))
+    joint = a @ a.T * 1e-5
     for rho in (_queue_state(), rng.uniform(0, RHO_JAM, 100), np.full(100, 5.0 * VEH_KM)):
         sens = flux_sensitivities(rho, TRUE, grid, RHO_JAM, 0.6)
         f = bands_from_sensitivities(sens, grid).dense()
         np.testing.assert_array_equal(f, ctm_jacobian(rho, TRUE, grid, RHO_JAM, 0.6))
-        trans.fill(sens, grid.dt_dx)
-        np.testing.assert_array_equal(trans.matrix.toarray(), f)
-        dense = f @ p @ f.T
+        ests = [
+            EKFEstimator(grid, RHO_JAM, TRUE, LAYOUT, EstimationConfig(), rho, structured=s)
+            for s in (True, False)
+        ]
+        for est in ests:
+            est._p = joint[:103, :103].copy()
+            est._acc_c = joint[:103, 103:].copy()
+            est._acc_s = joint[103:, 103:].copy()
+            est._acc_y = np.arange(2.0 * m)
+            est.forecast(0.6)
+        fast, dense = ests
+        np.testing.assert_array_equal(fast.state, dense.state)
+        np.testing.assert_array_equal(
+            fast.densities, np.clip(ctm_step(rho, TRUE, grid, RHO_JAM, 0.6), 0, RHO_JAM)
+        )
+        for name in ("_p", "_acc_c", "_acc_s", "_acc_y"):
+            got, want = getattr(fast, name), getattr(dense, name)
+            np.testing.assert_allclose(got, want, rtol=0, atol=1e-12 * np.abs(want).max())
         np.testing.assert_allclose(
-            trans.propagate(p), dense, rtol=0, atol=1e-12 * np.abs(dense).max()
+            fast.covariance, f @ joint[:103, :103] @ f.T + np.diag(fast._q), rtol=1e-12, atol=0
         )
 
 
@@ -130,6 +209,24 @@ def test_structured_and_dense_ekf_agree_over_a_run() -> None:
             est.analyse(y, mask)
     np.testing.assert_allclose(fast.state, dense.state, rtol=1e-12)
     _assert_cov_close(fast.covariance, dense.covariance, 1e-12)
+
+
+def test_analysis_without_forecasts_uses_the_instantaneous_h() -> None:
+    y, mask = _synthetic_period(_queue_state(), TRUE, 0.5)
+    cfg = EstimationConfig()
+    mean = EKFEstimator(GRID, RHO_JAM, UE, LAYOUT, cfg, _queue_state())
+    inst = EKFEstimator(
+        GRID,
+        RHO_JAM,
+        UE,
+        LAYOUT,
+        dataclasses.replace(cfg, observation="instantaneous"),
+        _queue_state(),
+    )
+    for est in (mean, inst):
+        est.analyse(y, mask)
+    np.testing.assert_array_equal(mean.state, inst.state)
+    np.testing.assert_array_equal(mean.covariance, inst.covariance)
 
 
 def _synthetic_period(
@@ -164,7 +261,7 @@ def test_forecast_mean_is_the_ctm_and_open_loop_ignores_data() -> None:
 def test_free_flow_ekf_with_frozen_parameters_equals_linear_kalman_filter() -> None:
     """All free flow, θ known: the CTM and h are linear in ρ, so the EKF is a plain KF."""
     cfg = dataclasses.replace(
-        EstimationConfig(),
+        INSTANT,
         v_fr_init_sd_mps=0.0,
         rho_cr_init_sd_vpm=0.0,
         v_fr_walk_sd_mps=0.0,
@@ -202,6 +299,66 @@ def test_free_flow_ekf_with_frozen_parameters_equals_linear_kalman_filter() -> N
     assert np.abs(p[n:, :]).max() == 0.0 and (ekf.theta == TRUE).all()
 
 
+def test_free_flow_period_mean_ekf_equals_kalman_filter_on_the_augmented_state() -> None:
+    """Period-mean h, all free flow, θ known: the EKF is a plain KF on z = [ρ, D], D the mean
+    loop outputs of the period (reset after each analysis), with the occupancy R taken from
+    the predicted D (the default, occupancy-dependent R)."""
+    cfg = dataclasses.replace(
+        EstimationConfig(),
+        v_fr_init_sd_mps=0.0,
+        rho_cr_init_sd_vpm=0.0,
+        v_fr_walk_sd_mps=0.0,
+        rho_cr_walk_sd_vpm=0.0,
+    )
+    assert cfg.observation == "period-mean" and cfg.occupancy_sd_rel > 0
+    n, m, v, c, q = GRID.n_cells, LAYOUT.n_loops, TRUE[0], GRID.dt_dx, 1000.0 * VEH_H
+    rng = np.random.default_rng(12)
+    rho0 = rng.uniform(5, 15, n) * VEH_KM
+    ekf = EKFEstimator(GRID, RHO_JAM, TRUE, LAYOUT, cfg, rho0)
+    a = (1 - c * v) * np.eye(n) + c * v * np.eye(n, k=-1)
+    b_in = np.zeros(n)
+    b_in[0] = c
+    b = LAYOUT.boundary_index
+    h_flow = np.zeros((m, n))
+    h_flow[np.arange(1, m), b[1:] - 1] = v  # boundary 0: the inflow itself
+    h_occ = np.zeros((m, n))
+    h_occ[np.arange(m), LAYOUT.occupancy_cell(n)] = LAYOUT.l_eff_m
+    # z' = F z + B q: flows of the state before the step, occupancies of the state after it
+    dim = n + 2 * m
+    f_aug = np.eye(dim)
+    f_aug[:n, :n] = a
+    f_aug[n : n + m, :n] = h_flow / PER
+    f_aug[n + m :, :n] = h_occ @ a / PER
+    b_aug = np.concatenate([b_in, np.eye(m)[0] / PER, h_occ @ b_in / PER])
+    g = np.vstack([np.eye(n), np.zeros((m, n)), h_occ / PER])
+    keep = LAYOUT.assimilated
+    kf = KalmanFilter(dim_x=dim, dim_z=int(keep.sum()))
+    kf.F, kf.B = f_aug, b_aug[:, None]
+    kf.Q = g @ g.T * cfg.density_process_sd_vpm**2
+    kf.H = np.eye(dim)[n:][keep]
+    kf.x = np.concatenate([rho0, np.zeros(2 * m)])
+    kf.P = np.zeros((dim, dim))
+    kf.P[:n, :n] = np.eye(n) * cfg.density_init_sd_vpm**2
+    truth = np.full(n, q / v)
+    y_true = np.concatenate([np.r_[q, v * truth[b[1:] - 1]], h_occ @ truth])
+    for _ in range(8):
+        for _ in range(PER):
+            ekf.forecast(q)
+            kf.predict(u=np.array([q]))
+        y = y_true + rng.normal(0, 0.3, 2 * m) * np.sqrt(cfg.measurement_noise_diag(m))
+        np.testing.assert_allclose(ekf.predicted_observation()[0], kf.x[n:], rtol=1e-9)
+        ekf.analyse(y, np.ones(2 * m, dtype=bool))
+        kf.update(y[keep], R=np.diag(cfg.measurement_noise_diag(m, kf.x[n + m :])[keep]))
+        kf.x[n:] = 0.0  # a new period
+        kf.P[n:, :] = 0.0
+        kf.P[:, n:] = 0.0
+        assert (ekf.densities < 0.8 * TRUE[2]).all()  # still free flow everywhere
+    np.testing.assert_allclose(ekf.densities, kf.x[:n], rtol=1e-9)
+    p = ekf.covariance
+    _assert_cov_close(p[:n, :n], kf.P[:n, :n], 1e-9)
+    assert np.abs(p[n:, :]).max() == 0.0 and (ekf.theta == TRUE).all()
+
+
 class _CTMFilterpyEKF(ExtendedKalmanFilter):
     """filterpy's EKF with the CTM as the nonlinear state transition."""
 
@@ -216,7 +373,7 @@ class _CTMFilterpyEKF(ExtendedKalmanFilter):
 
 def test_ekf_equals_filterpy_extended_kalman_filter_on_a_nonlinear_case() -> None:
     """Queue at the sag, joint parameter estimation: same x and P as filterpy (Joseph form)."""
-    cfg = EstimationConfig()
+    cfg = INSTANT
     n, m = GRID.n_cells, LAYOUT.n_loops
     rho0 = _queue_state()
     theta0 = np.array([26.0, 22.0 * VEH_KM, 17.0 * VEH_KM])
@@ -251,6 +408,76 @@ def test_ekf_equals_filterpy_extended_kalman_filter_on_a_nonlinear_case() -> Non
         assert np.all((ref.x[:n] > 0) & (ref.x[:n] < RHO_JAM))  # no clamping involved
     np.testing.assert_allclose(ours.state, ref.x, rtol=1e-9)
     _assert_cov_close(ours.covariance, ref.P, 1e-9)
+    assert abs(ours.theta[0] - theta0[0]) > 0.05  # the parameters did move
+
+
+class _PeriodMeanFilterpyEKF(ExtendedKalmanFilter):
+    """filterpy's EKF on z = [x, D]: the CTM moves x, D adds the loop outputs / N."""
+
+    inflow = 0.0
+    x: FloatArray
+
+    def predict_x(self, u: object = 0) -> None:
+        n, m = GRID.n_cells, LAYOUT.n_loops
+        x = self.x[: n + 3]
+        f = fluxes(x[:n], x[n:], GRID, RHO_JAM, self.inflow)
+        rho = x[:n] + GRID.dt_dx * (f[:-1] - f[1:])
+        d = self.x[n + 3 :].copy()
+        d[:m] += f[LAYOUT.boundary_index] / PER
+        d[m:] += LAYOUT.l_eff_m * rho[LAYOUT.occupancy_cell(n)] / PER
+        self.x = np.concatenate([rho, x[n:], d])
+
+
+def test_period_mean_ekf_equals_filterpy_ekf_on_the_augmented_state() -> None:
+    """Queue at the sag, joint parameter estimation, period-mean h and the occupancy-dependent
+    R: our x and P equal filterpy's EKF on z = [x, D] (D reset after each analysis)."""
+    cfg = dataclasses.replace(EstimationConfig(), density_process_sd_vpm=1.0 * VEH_KM)
+    n, m = GRID.n_cells, LAYOUT.n_loops
+    dim = n + 3
+    rho0 = _queue_state()
+    theta0 = np.array([26.0, 22.0 * VEH_KM, 17.0 * VEH_KM])
+    ours = EKFEstimator(GRID, RHO_JAM, theta0, LAYOUT, cfg, rho0)
+    ref = _PeriodMeanFilterpyEKF(dim_x=dim + 2 * m, dim_z=2 * m)
+    ref.x = np.concatenate([rho0, theta0, np.zeros(2 * m)])
+    ref.P = np.zeros((dim + 2 * m,) * 2)
+    ref.P[:dim, :dim] = cfg.initial_covariance(n)
+    h_occ = observe_jacobian(ref.x[:dim], GRID, RHO_JAM, LAYOUT, 0.0)[m:]  # constant rows
+    g = np.vstack([np.eye(dim), np.zeros((m, dim)), h_occ / PER])
+    ref.Q = g @ np.diag(cfg.process_noise_diag(GRID)) @ g.T
+    rng = np.random.default_rng(2)
+    truth = _queue_state()
+    q = 0.55
+    for period in range(6):
+        y = observe_period_mean(np.concatenate([truth, TRUE]), GRID, RHO_JAM, LAYOUT, q, PER)
+        for _ in range(PER):
+            x = ref.x[:dim]
+            f = ctm_jacobian(x[:n], x[n:], GRID, RHO_JAM, q)
+            ref.F = np.eye(dim + 2 * m)
+            ref.F[:dim, :dim] = f
+            ref.F[dim : dim + m, :dim] = observe_jacobian(x, GRID, RHO_JAM, LAYOUT, q)[:m] / PER
+            ref.F[dim + m :, :dim] = h_occ @ f / PER
+            ref.inflow = q
+            ref.predict()
+            ours.forecast(q)
+            truth = ctm_step(truth, TRUE, GRID, RHO_JAM, q)
+        y = y + rng.normal(0, 1, 2 * m) * np.sqrt(cfg.measurement_noise_diag(m, y[m:]))
+        mask = np.ones(2 * m, dtype=bool)
+        mask[[7, m + 3]] = period % 2 == 0  # drop a flow and an occupancy every other period
+        use = mask & LAYOUT.assimilated
+        ours.analyse(y, mask)
+        r = cfg.measurement_noise_diag(m, ref.x[dim + m :])
+        ref.update(
+            y[use],
+            lambda z, u=use: np.eye(dim + 2 * m)[dim:][u],
+            lambda z, u=use: z[dim:][u],
+            R=np.diag(r[use]),
+        )
+        ref.x[dim:] = 0.0  # a new period
+        ref.P[dim:, :] = 0.0
+        ref.P[:, dim:] = 0.0
+        assert np.all((ref.x[:n] > 0) & (ref.x[:n] < RHO_JAM))  # no clamping involved
+    np.testing.assert_allclose(ours.state, ref.x[:dim], rtol=1e-9)
+    _assert_cov_close(ours.covariance, ref.P[:dim, :dim], 1e-9)
     assert abs(ours.theta[0] - theta0[0]) > 0.05  # the parameters did move
 
 
@@ -311,14 +538,26 @@ def test_all_missing_skips_the_analysis() -> None:
 def test_config_noise_matrices() -> None:
     cfg = EstimationConfig()
     q = cfg.process_noise_diag(GRID)
-    np.testing.assert_allclose(q[:100], (1.0 * VEH_KM) ** 2, rtol=1e-15)
+    np.testing.assert_allclose(q[:100], (2.0 * VEH_KM) ** 2, rtol=1e-15)
     np.testing.assert_allclose(q[100:], np.array([0.1, 1e-4, 1e-4]) ** 2 * 3.0 / 60.0, rtol=1e-12)
     r = cfg.measurement_noise_diag(21)
-    assert r[0] == pytest.approx((200.0 / 3600.0) ** 2) and r[-1] == pytest.approx(0.015**2)
+    assert r[0] == pytest.approx((150.0 / 3600.0) ** 2) and r[-1] == pytest.approx(0.01**2)
+    # occupancy sd grows with the predicted occupancy: sqrt(1 % ² + (0.2 · o)²)
+    occ = np.zeros(21)
+    occ[[3, 4]] = [0.25, -0.1]  # a standing queue (25 %); a negative prediction counts as 0
+    r_occ = cfg.measurement_noise_diag(21, occ)
+    np.testing.assert_array_equal(r_occ[:21], r[:21])
+    assert r_occ[21 + 3] == pytest.approx(0.01**2 + (0.2 * 0.25) ** 2, rel=1e-12)
+    np.testing.assert_array_equal(np.delete(r_occ, 21 + 3), np.delete(r, 21 + 3))
+    assert cfg.observation == "period-mean"
     with pytest.raises(ValueError, match=r"estimation\.flow_sd_vps"):
         EstimationConfig(flow_sd_vps=0.0)
     with pytest.raises(ValueError, match=r"estimation\.v_fr_walk_sd_mps"):
         EstimationConfig(v_fr_walk_sd_mps=-0.1)
+    with pytest.raises(ValueError, match=r"estimation\.occupancy_sd_rel"):
+        EstimationConfig(occupancy_sd_rel=-0.1)
+    with pytest.raises(ValueError, match=r"estimation\.observation"):
+        EstimationConfig(observation="smoothed")  # type: ignore[arg-type]
 
 
 def test_estimator_guards() -> None:
