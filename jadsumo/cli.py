@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, NoReturn
 
 from jadsumo import __version__
+from jadsumo.rundir import OutputRefused
 from jadsumo.scenario import ScenarioError, list_presets, load_scenario
 
 if TYPE_CHECKING:
@@ -80,7 +81,18 @@ def _parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("run", help="one run of a scenario into a run directory")
     _add_scenario_args(p)
-    p.add_argument("--out", type=Path, help="the run directory (default: runs/<name>)")
+    p.add_argument(
+        "--out",
+        type=Path,
+        help="the run directory: new, empty, or a jadsumo run (a complete run of the same "
+        "resolved scenario is kept and reported, not rewritten) (default: runs/<name>)",
+    )
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="replace a jadsumo run of another scenario at --out "
+        "(never a folder jadsumo did not write)",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
     p = sub.add_parser("plot", help="figures of a finished run, PNGs into RUN_DIR")
@@ -90,6 +102,12 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("run_dir", type=Path)
     p.add_argument("--method", choices=["ekf", "open-loop"], default="ekf")
     p.add_argument("--out", type=Path, help="default: RUN_DIR/estimate-<method>")
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="replace a jadsumo estimate of other settings at --out "
+        "(never a folder jadsumo did not write)",
+    )
     _add_scenario_args(p, positional=False)
 
     p = sub.add_parser("paper", help="the paper's experiment set, in parallel")
@@ -123,7 +141,19 @@ def _parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("net", help="regenerate the SUMO network (sumo_net/)")
     p.add_argument("--scenario", default="default", help="scenario file or preset")
-    p.add_argument("--out", type=Path, default=Path("sumo_net"), help="default: %(default)s")
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=Path("sumo_net"),
+        help="new, empty, or a folder jadsumo net wrote that holds only its files "
+        "(default: %(default)s)",
+    )
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="replace a jadsumo net folder that holds other files too "
+        "(never a folder jadsumo did not write)",
+    )
     _add_scenario_args(p, positional=False)
 
     p = sub.add_parser("bench", help="jadsumo's truth generator vs plain SUMO, side by side")
@@ -155,14 +185,16 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from jadsumo.runner import run_scenario
+    from jadsumo.runner import kept_result, run_scenario
 
     scenario = load_scenario(args.scenario, args.overrides)
     out = args.out if args.out is not None else Path("runs") / scenario.name
-    if out.exists() and not out.is_dir():
-        raise BadInput(f"--out {str(out)!r}: exists and is not a directory")
-    progress = not args.no_progress and sys.stderr.isatty()
-    m = run_scenario(scenario, out, progress=progress)
+    m = None if args.force else kept_result(out, "run", scenario)
+    if m is not None:
+        print(f"{out}: a complete run of the same scenario is there; kept (--force runs it again)")
+    else:
+        progress = not args.no_progress and sys.stderr.isatty()
+        m = run_scenario(scenario, out, progress=progress, force=args.force)
     att = "n/a" if m["att_s"] is None else f"{m['att_s']:.1f} s"
     print(
         f"{out}: {m['n_vehicles']} vehicles, ATT {att}, collisions {m['collisions']}, "
@@ -222,7 +254,7 @@ def cmd_plot(args: argparse.Namespace) -> int:
 
 def cmd_estimate(args: argparse.Namespace) -> int:
     from jadsumo.rundir import require_run_dir
-    from jadsumo.runner import estimate_run
+    from jadsumo.runner import default_estimate_dir, estimate_run, estimate_scenario, kept_result
 
     try:
         run_dir = require_run_dir(
@@ -230,7 +262,13 @@ def cmd_estimate(args: argparse.Namespace) -> int:
         )
     except FileNotFoundError as exc:
         raise BadInput(str(exc)) from None
-    out, m = estimate_run(run_dir, args.method, args.overrides, args.out)
+    out = default_estimate_dir(run_dir, args.method) if args.out is None else args.out
+    scenario = estimate_scenario(run_dir, args.method, args.overrides)
+    m = None if args.force else kept_result(out, "estimate", scenario)
+    if m is not None:
+        print(f"{out}: an estimate with the same settings is there; kept (--force runs it again)")
+    else:
+        out, m = estimate_run(run_dir, args.method, args.overrides, out, force=args.force)
     rmse = m["density_rmse_veh_km"]
     print(
         f"{out}: {args.method}, density RMSE "
@@ -364,7 +402,7 @@ def cmd_net(args: argparse.Namespace) -> int:
     from jadsumo.network import write_sumo_net
 
     scenario = load_scenario(args.scenario, args.overrides)
-    for path in write_sumo_net(scenario, args.out):
+    for path in write_sumo_net(scenario, args.out, force=args.force):
         print(path)
     return EXIT_OK
 
@@ -408,7 +446,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     try:
         return COMMANDS[args.command](args)
-    except (ScenarioError, BadInput) as exc:
+    except (ScenarioError, BadInput, OutputRefused) as exc:
         print(f"jadsumo {args.command}: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except KeyboardInterrupt:

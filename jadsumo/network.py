@@ -289,14 +289,28 @@ def write_vtypes(scenario: Scenario, out_dir: Path) -> Path:
     return path
 
 
-def write_sumo_net(scenario: Scenario, out_dir: Path) -> list[Path]:
+#: the files ``jadsumo net`` writes (besides its marker)
+SUMO_NET_FILES = ("loops.add.xml", "sag.edg.xml", "sag.net.xml", "sag.nod.xml", "vtypes.add.xml")
+
+
+def write_sumo_net(scenario: Scenario, out_dir: Path, *, force: bool = False) -> list[Path]:
     """Regenerate a ``sumo_net/`` folder: plain XML sources, the net, loops and vehicle types.
 
-    Written atomically: the folder is replaced only when every file is there.
+    Written atomically: the folder is replaced only when every file is there. An existing
+    folder is replaced only if ``jadsumo net`` wrote it and it holds nothing but those files
+    (or with ``force``); a folder of the user's is never touched (:class:`OutputRefused`).
     """
-    from jadsumo.rundir import atomic_dir
+    from jadsumo.rundir import MARKER, OutputRefused, atomic_dir, directory_kind
 
-    with atomic_dir(out_dir) as tmp:
+    ours = directory_kind(out_dir) == "net"
+    known = (MARKER, *SUMO_NET_FILES)
+    others = sorted(p.name for p in out_dir.iterdir() if p.name not in known) if ours else []
+    if ours and others and not force:
+        raise OutputRefused(
+            f"--out {str(out_dir)!r}: also holds files jadsumo net did not write "
+            f"({', '.join(others[:3])}); move them, or pass --force to replace the whole folder"
+        )
+    with atomic_dir(out_dir, "net", replace=ours) as tmp:
         net = build_net(scenario, tmp)
         write_loops(scenario, LaneGeometry.from_net(net), tmp)
         write_vtypes(scenario, tmp)

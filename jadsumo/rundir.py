@@ -1,29 +1,126 @@
-"""Run directories that are complete or absent.
+"""Output directories that are complete or absent, and never someone else's files.
 
 Everything is written into a hidden temporary sibling ``.<name>.tmp-<pid>``; only when all files
 are there is it renamed to its final name. On any error the temporary directory is removed.
+
+Every directory jadsumo writes carries a marker file, :data:`MARKER`, naming its kind (``run``,
+``estimate``, ``net``, ``sweep``). :func:`claim_output` decides whether a path may be written:
+
+- a path that does not exist, or an empty directory: yes;
+- a directory holding files but no marker (the user's own folder, ``.``, a git repository): never;
+- a jadsumo directory of another kind, or any path inside a ``run``/``estimate``/``net``
+  directory (``--out RUN/net``), or the current directory or one that holds it: never (the one
+  exception is an estimate's documented place, ``RUN/estimate-<method>``);
+- a jadsumo directory of the same kind: only when the caller says so (``--force``, or a rule of
+  the command such as "a run of the same resolved scenario is kept").
+
+A refusal raises :class:`OutputRefused` before anything is written (exit status 2 on the CLI).
 """
 
 from __future__ import annotations
 
+import errno
 import json
 import os
 import shutil
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import pandas as pd
 import tomli_w
+
+if TYPE_CHECKING:
+    import pandas as pd
+
+#: the file that names what kind of jadsumo directory holds it
+MARKER = ".jadsumo"
+KINDS = ("run", "estimate", "net", "sweep")
+#: kinds whose directories no other output may be written into
+_SEALED = ("run", "estimate", "net")
+
+
+class OutputRefused(Exception):
+    """An output path that jadsumo will not write (the user's files, another run's folder)."""
+
+
+def directory_kind(path: Path) -> str | None:
+    """The kind named by ``path``'s marker, or None if ``path`` is no jadsumo directory."""
+    try:
+        doc = json.loads((path / MARKER).read_text("utf-8"))
+    except (OSError, ValueError):
+        return None
+    kind = doc.get("kind") if isinstance(doc, dict) else None
+    return kind if kind in KINDS else None
+
+
+def write_marker(path: Path, kind: str) -> None:
+    """Mark ``path`` as a jadsumo directory of ``kind`` (deterministic bytes)."""
+    (path / MARKER).write_text(json.dumps({"kind": kind, "written_by": "jadsumo"}) + "\n", "utf-8")
+
+
+def _a(word: str) -> str:
+    return f"{'an' if word[0] in 'aeiou' else 'a'} {word}"
+
+
+def _is_empty_dir(path: Path) -> bool:
+    return path.is_dir() and next(path.iterdir(), None) is None
+
+
+def claim_output(final: Path, kind: str, *, replace: bool = False, option: str = "--out") -> None:
+    """Raise :class:`OutputRefused` unless jadsumo may write a ``kind`` directory at ``final``.
+
+    ``replace``: the caller allows replacing an existing jadsumo directory of the same kind.
+    """
+    shown = f"{option} {str(final)!r}"
+    path = final.resolve()
+    cwd = Path.cwd().resolve()
+    if path == cwd or path in cwd.parents:
+        raise OutputRefused(f"{shown}: is (or holds) the current directory; name a new directory")
+    for parent in path.parents:
+        sealed = directory_kind(parent)
+        if sealed in _SEALED:
+            documented = kind == "estimate" and sealed == "run" and parent == path.parent
+            if not documented:
+                raise OutputRefused(
+                    f"{shown}: lies inside the jadsumo {sealed} directory {str(parent)!r}; "
+                    "choose a path outside it"
+                )
+        elif parent.exists() and not parent.is_dir():
+            raise OutputRefused(f"{shown}: {str(parent)!r} is a file, not a directory")
+    if not path.exists() and not path.is_symlink():
+        return
+    if not path.is_dir() or path.is_symlink():
+        raise OutputRefused(f"{shown}: exists and is not a directory; name a new directory")
+    if _is_empty_dir(path):
+        return
+    found = directory_kind(path)
+    if found is None:
+        raise OutputRefused(
+            f"{shown}: exists and holds files that jadsumo did not write; nothing was changed, "
+            "name a new or empty directory"
+        )
+    if found != kind:
+        raise OutputRefused(
+            f"{shown}: is a jadsumo {found} directory, not {_a(kind)} directory; "
+            "name another directory"
+        )
+    if not replace:
+        raise OutputRefused(
+            f"{shown}: holds {_a(kind)} directory of jadsumo's already; pass --force to "
+            "replace it, or name another directory"
+        )
 
 
 @contextmanager
-def atomic_dir(final: Path) -> Iterator[Path]:
-    """Yield a temporary directory that becomes ``final`` when the block succeeds.
+def atomic_dir(final: Path, kind: str, *, replace: bool = False) -> Iterator[Path]:
+    """Yield a temporary directory that becomes the ``kind`` directory ``final`` on success.
 
-    An existing ``final`` is replaced only after the new one is complete.
+    :func:`claim_output` is checked first (nothing is written if it refuses) and again just
+    before the rename, so a directory another process wrote meanwhile is never replaced unless
+    ``replace`` allows it. An existing ``final`` is replaced only after the new one is complete.
     """
+    claim_output(final, kind, replace=replace)
     final = final.resolve()
     final.parent.mkdir(parents=True, exist_ok=True)
     tmp = final.parent / f".{final.name}.tmp-{os.getpid()}"
@@ -32,16 +129,38 @@ def atomic_dir(final: Path) -> Iterator[Path]:
     tmp.mkdir()
     try:
         yield tmp
+        write_marker(tmp, kind)
+        _commit(tmp, final, kind, replace)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
-    if final.exists():
+
+
+def _commit(tmp: Path, final: Path, kind: str, replace: bool) -> None:
+    if final.exists() and not _is_empty_dir(final):
+        claim_output(final, kind, replace=replace)  # written by someone else meanwhile?
         old = final.parent / f".{final.name}.old-{os.getpid()}"
         final.rename(old)
         tmp.rename(final)
         shutil.rmtree(old, ignore_errors=True)
-    else:
-        tmp.rename(final)
+        return
+    try:
+        tmp.rename(final)  # onto nothing, or onto an empty directory
+    except OSError as exc:
+        if exc.errno in (errno.ENOTEMPTY, errno.EEXIST):
+            raise OutputRefused(
+                f"--out {str(final)!r}: another process wrote it while this one ran; "
+                "its result is kept, this one is discarded"
+            ) from None
+        raise
+
+
+def claim_sweep_dir(out_dir: Path) -> None:
+    """Make ``out_dir`` a sweep directory (new, empty or already one); refuse anything else."""
+    claim_output(out_dir, "sweep", replace=True)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    if directory_kind(out_dir) is None:
+        write_marker(out_dir, "sweep")
 
 
 def write_parquet(df: pd.DataFrame, path: Path) -> None:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 import time
 from importlib import metadata
@@ -26,8 +27,17 @@ from jadsumo.metrics import (
     travel_scores,
 )
 from jadsumo.network import ABV_ID, build_network, demand_arrivals
-from jadsumo.rundir import atomic_dir, write_json, write_parquet, write_toml
-from jadsumo.scenario import Scenario, load_scenario
+from jadsumo.rundir import (
+    OutputRefused,
+    atomic_dir,
+    claim_output,
+    directory_kind,
+    write_json,
+    write_marker,
+    write_parquet,
+    write_toml,
+)
+from jadsumo.scenario import Scenario, ScenarioError, first_difference, load_scenario
 from jadsumo.sumo import sumo_command
 
 
@@ -43,19 +53,48 @@ def provenance(command: list[str], run_dir: Path) -> dict[str, Any]:
     }
 
 
-def run_scenario(scenario: Scenario, out: Path, *, progress: bool = True) -> dict[str, Any]:
+def kept_result(out: Path, kind: str, scenario: Scenario) -> dict[str, Any] | None:
+    """The metrics of a complete ``kind`` directory at ``out`` made from the same resolved
+    ``scenario`` (it is kept, not rewritten), or None if there is no such directory.
+
+    Raises :class:`OutputRefused` when ``out`` holds a complete one of a different scenario.
+    """
+    if directory_kind(out) != kind or not (out / "metrics.json").is_file():
+        return None
+    try:
+        old = load_scenario(out / "scenario.toml").to_dict()
+        metrics: dict[str, Any] = json.loads((out / "metrics.json").read_text("utf-8"))
+    except (ScenarioError, OSError, ValueError) as exc:
+        raise OutputRefused(
+            f"--out {str(out)!r}: holds a broken jadsumo {kind} ({exc}); pass --force to replace it"
+        ) from None
+    diff = first_difference(old, scenario.to_dict())
+    if diff is not None:
+        raise OutputRefused(
+            f"--out {str(out)!r}: holds a jadsumo {kind} of a different scenario ({diff}); "
+            "pass --force to replace it, or name another directory"
+        )
+    return metrics
+
+
+def run_scenario(
+    scenario: Scenario, out: Path, *, progress: bool = True, force: bool = False
+) -> dict[str, Any]:
     """Run ``scenario`` into the run directory ``out``; returns the metrics.
 
     A JAD run (``jad.enabled``) is paired with its no-JAD twin (``jad.twin``): the same scenario
     with the controller off, run first into ``out/twin/``; its AbV gives the true absorbing end
     time. The directory is written atomically: if anything fails, nothing is left behind.
+    ``out`` must be new, empty, or (with ``force``) a jadsumo run directory; anything else
+    raises :class:`OutputRefused` before anything runs.
     """
-    with atomic_dir(out) as tmp:
+    with atomic_dir(out, "run", replace=force) as tmp:
         twin_metrics = None
         if scenario.jad.enabled and scenario.jad.twin:
             twin = scenario.replace({"jad.enabled": False})
             (tmp / "twin").mkdir()
             twin_metrics = _execute(twin, tmp / "twin", progress)
+            write_marker(tmp / "twin", "run")
         metrics = _execute(scenario, tmp, progress)
         if twin_metrics is not None:
             metrics.update(jad_metrics(scenario, tmp, tmp / "twin"))
@@ -288,8 +327,22 @@ def jad_metrics(scenario: Scenario, run: Path, twin: Path) -> dict[str, Any]:
     }
 
 
+def default_estimate_dir(run_dir: Path, method: str) -> Path:
+    return run_dir / f"estimate-{method}"
+
+
+def estimate_scenario(run_dir: Path, method: str, overrides: list[str]) -> Scenario:
+    """The scenario an estimate of ``run_dir`` with ``method`` and ``overrides`` is made from."""
+    return load_scenario(run_dir / "scenario.toml", [*overrides, f"estimation.method='{method}'"])
+
+
 def estimate_run(
-    run_dir: Path, method: str, overrides: list[str], out: Path | None = None
+    run_dir: Path,
+    method: str,
+    overrides: list[str],
+    out: Path | None = None,
+    *,
+    force: bool = False,
 ) -> tuple[Path, dict[str, Any]]:
     """Re-run only the estimation over a finished run's recorded loop data.
 
@@ -297,18 +350,20 @@ def estimate_run(
     loop data are ``detectors.parquet`` exactly as fed during the run (noise included), so the
     same settings reproduce the run's own estimates. Writes ``estimates.parquet``,
     ``parameters.parquet``, ``scenario.toml`` and ``metrics.json`` into ``out`` (default
-    ``RUN_DIR/estimate-<method>``), atomically.
+    ``RUN_DIR/estimate-<method>``), atomically; an existing estimate is replaced only with
+    ``force`` (see :func:`kept_result` for keeping one of the same settings).
     """
-    base = load_scenario(run_dir / "scenario.toml", [*overrides, f"estimation.method='{method}'"])
+    base = estimate_scenario(run_dir, method, overrides)
     traj = pd.read_parquet(run_dir / "trajectories.parquet")
     det = pd.read_parquet(run_dir / "detectors.parquet")
-    out = run_dir / f"estimate-{method}" if out is None else out
+    out = default_estimate_dir(run_dir, method) if out is None else out
+    claim_output(out, "estimate", replace=force)  # before the estimation runs
     wall0 = time.perf_counter()
     estimation = PeriodicEstimation(base)
     estimation.feed(det)
     estimates, params, metrics = estimation_products(estimation, traj, det)
     metrics["wall_s"] = round(time.perf_counter() - wall0, 3)
-    with atomic_dir(out) as tmp:
+    with atomic_dir(out, "estimate", replace=force) as tmp:
         write_parquet(estimates, tmp / "estimates.parquet")
         write_parquet(params, tmp / "parameters.parquet")
         doc = base.to_dict()

@@ -244,3 +244,16 @@ def _build(data: dict[str, Any]) -> Scenario:
     scenario = Scenario(**kwargs)
     validate(scenario)
     return scenario
+
+
+def first_difference(a: dict[str, Any], b: dict[str, Any], prefix: str = "") -> str | None:
+    """The first field (dotted, sorted order) where two scenario dicts differ, as a phrase."""
+    for key in sorted(set(a) | set(b)):
+        va, vb = a.get(key), b.get(key)
+        if isinstance(va, dict) and isinstance(vb, dict):
+            d = first_difference(va, vb, f"{prefix}{key}.")
+            if d is not None:
+                return d
+        elif va != vb:
+            return f"{prefix}{key}: {va!r} there, {vb!r} here"
+    return None

@@ -37,7 +37,17 @@ from typing import Any
 import pandas as pd
 
 from jadsumo.executors import Executor, Result, Run, by_name
-from jadsumo.scenario import CTM, JAD, Detectors, Estimation, Scenario, ScenarioError, load_scenario
+from jadsumo.rundir import OutputRefused, claim_output, claim_sweep_dir
+from jadsumo.scenario import (
+    CTM,
+    JAD,
+    Detectors,
+    Estimation,
+    Scenario,
+    ScenarioError,
+    first_difference,
+    load_scenario,
+)
 
 GRID_KEYS = ("base", "set", "grid", "cases", "name")
 #: the metrics.json keys copied into a sweep's summary (when the run has them)
@@ -278,9 +288,12 @@ def plan(cases: list[SweepCase]) -> Plan:
 
 
 def check_out_dir(out_dir: Path, runs: tuple[Run, ...]) -> None:
-    """Refuse to resume into a folder whose complete runs were made from other scenarios."""
-    if out_dir.exists() and not out_dir.is_dir():
-        raise SweepError(f"--out {str(out_dir)!r}: exists and is not a directory")
+    """Refuse a folder that is not a sweep directory (the user's own files, a run), and one
+    whose complete runs were made from other scenarios. Raises before anything is written."""
+    try:
+        claim_output(out_dir, "sweep", replace=True)
+    except OutputRefused as exc:
+        raise SweepError(str(exc)) from None
     for run in runs:
         done = out_dir / run.name
         if not (done / "metrics.json").is_file():
@@ -290,24 +303,12 @@ def check_out_dir(out_dir: Path, runs: tuple[Run, ...]) -> None:
         except ScenarioError as exc:
             raise SweepError(f"--out {str(out_dir)!r}: run {run.name!r}: {exc}") from None
         new = run.scenario.to_dict()
-        diff = _first_difference(old, new)
+        diff = first_difference(old, new)
         if diff is not None:
             raise SweepError(
                 f"--out {str(out_dir)!r}: run {run.name!r} exists with a different scenario "
                 f"({diff}); use another --out or remove that run directory"
             )
-
-
-def _first_difference(a: dict[str, Any], b: dict[str, Any], prefix: str = "") -> str | None:
-    for key in sorted(set(a) | set(b)):
-        va, vb = a.get(key), b.get(key)
-        if isinstance(va, dict) and isinstance(vb, dict):
-            d = _first_difference(va, vb, f"{prefix}{key}.")
-            if d is not None:
-                return d
-        elif va != vb:
-            return f"{prefix}{key}: {va!r} there, {vb!r} here"
-    return None
 
 
 LOCK_NAME = ".sweep.lock"
@@ -368,7 +369,7 @@ def execute(p: Plan, out_dir: Path, executor: Executor, progress: bool = True) -
     skipped = [{"case": r.name, "status": "skipped (complete)"} for r in p.runs if r not in todo]
     results: list[Result] = []
     if todo:
-        out_dir.mkdir(parents=True, exist_ok=True)
+        claim_sweep_dir(out_dir)
         with sweep_lock(out_dir):
             results = executor.map(todo, out_dir, progress)
     return by_name([*skipped, *results])

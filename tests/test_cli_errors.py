@@ -10,6 +10,7 @@ from pathlib import Path
 import pytest
 
 from jadsumo.cli import main
+from jadsumo.rundir import write_marker
 from tests.test_scenario import DRIVER_CHANGE_BAD
 
 
@@ -28,6 +29,7 @@ def _fixture_files(root: Path) -> None:
     (root / "empty").mkdir()
     (root / "locked").mkdir()  # a sweep folder another live sweep (this process) is writing
     (root / "locked" / ".sweep.lock").write_text(f"{socket.gethostname()} {os.getpid()}\n")
+    write_marker(root / "locked", "sweep")
     (root / "a_file").write_text("not a directory\n", encoding="utf-8")
     (root / "bad.toml").write_text("[driver\nT_s = 1.0\n", encoding="utf-8")
     (root / "badbase.toml").write_text('base = "nope"\n', encoding="utf-8")

@@ -14,6 +14,7 @@ import jadsumo.cosim
 from jadsumo.cli import main
 from jadsumo.cosim import simulate
 from jadsumo.network import LaneGeometry, build_network, loop_chainages
+from jadsumo.rundir import MARKER
 from jadsumo.runner import run_scenario
 from jadsumo.scenario import Scenario, load_scenario
 from jadsumo.sumo import SumoError, SumoSession, sumo_command
@@ -269,7 +270,7 @@ def test_cli_run_and_plot(tmp_path: Path, capsys: pytest.CaptureFixture[str]) ->
     assert main(["plot", str(out)]) == 0
     assert (out / "time_space.png").stat().st_size > 10_000
     assert (out / "loop_speeds.png").stat().st_size > 5_000
-    assert not any(p.name.startswith(".") for p in out.iterdir())
+    assert [p.name for p in out.iterdir() if p.name.startswith(".")] == [MARKER]
 
 
 def test_bench_json_reports_side_by_side_ratios(capsys: pytest.CaptureFixture[str]) -> None:

@@ -16,6 +16,7 @@ import pytest
 from jadsumo.cli import main
 from jadsumo.executors import LocalExecutor, Result, Run, run_one
 from jadsumo.experiments import paper_cases, resolve, sensitivity_cases
+from jadsumo.rundir import MARKER, write_marker
 from jadsumo.scenario import load_scenario
 from jadsumo.sweep import execute, expand_grid, plan, summarise, truth_key
 
@@ -278,7 +279,8 @@ def test_ctrl_c_keeps_complete_runs_and_the_sweep_resumes(tmp_path: Path) -> Non
     done = sorted(p.name for p in out.iterdir() if (p / "metrics.json").is_file())
     assert "seed-1" in done and len(done) < 4
     assert f"interrupted: {len(done)} of 4 runs are complete" in err
-    assert not list(out.glob(".*")), list(out.glob(".*"))  # no half-written run left
+    left = [p for p in out.glob(".*") if p.name != MARKER]
+    assert not left, left  # no half-written run left
     stamp = (out / "seed-1" / "metrics.json").stat().st_mtime_ns
     rerun = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert rerun.returncode == 0, rerun.stderr
@@ -366,7 +368,7 @@ def test_paper_command_end_to_end_on_a_short_truth(
     assert "With DA, UE and OE both end proper" in text
     for fig in ["fig6_benefits.png", *(f"fig5_{c}.png" for c in summary["case"])]:
         assert (out / fig).stat().st_size > 10_000, fig
-    assert not list(out.glob(".*"))
+    assert [p.name for p in out.glob(".*")] == [MARKER]  # no temporary left
     capsys.readouterr()
     stamp = (out / "paper-nojad" / "metrics.json").stat().st_mtime_ns
     assert main(argv) == 0
@@ -397,6 +399,7 @@ def test_one_sweep_at_a_time_per_folder_and_stale_locks_are_taken_over(tmp_path:
     p = plan(expand_grid({"set": SHORT, "grid": {"seed": [1, 2]}}, tmp_path))
     out = tmp_path / "out"
     out.mkdir()
+    write_marker(out, "sweep")
     lock = out / LOCK_NAME
     lock.write_text(f"{socket.gethostname()} {os.getpid()}\n")  # a live sweep: this process
     ex = _Recorder()
