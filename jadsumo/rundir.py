@@ -28,6 +28,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+import pandas as pd
 import tomli_w
 
 if TYPE_CHECKING:
@@ -186,3 +187,19 @@ def require_run_dir(path: Path, needs: tuple[str, ...] = ("scenario.toml",)) -> 
                 f"RUN_DIR {str(path)!r}: missing {name} (not a finished jadsumo run directory)"
             )
     return path
+
+
+def write_atomic(path: Path, data: bytes) -> None:
+    """Write a file by rename, so a reader never sees half of it."""
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    tmp.write_bytes(data)
+    os.replace(tmp, path)
+
+
+def save_figure(fig: Any, path: Path, dpi: int) -> None:
+    """A matplotlib figure as a PNG file, written atomically like every other output."""
+    import io
+
+    buf = io.BytesIO()
+    fig.savefig(buf, dpi=dpi, format="png")
+    write_atomic(path, buf.getvalue())

@@ -17,6 +17,16 @@ T = TypeVar("T", float, NDArray[np.float64])
 VEH_KM_PER_VEH_M = 1000.0
 VEH_H_PER_VEH_S = 3600.0
 PCT_PER_FRACTION = 100.0
+VEH_KM = 1e-3
+"""1 veh/km in veh/m (multiply a veh/km value by this)."""
+VEH_H = 1.0 / 3600.0
+"""1 veh/h in veh/s (multiply a veh/h value by this)."""
+VEH_S_PER_VEH_H = 3600.0
+"""veh·s in one veh·h: the edge unit of TTS and delay."""
+MS_TO_KMH = 3.6
+"""m/s → km/h, and m/s² → km/h/s."""
+ML_PER_L = 1000.0
+"""millilitres in a litre."""
 
 
 def veh_km_to_si(x: T) -> T:

@@ -1,0 +1,194 @@
+"""The outcome of a JAD run against its no-JAD twin (proper / under / over), and
+the numbers it rests on (arrival and plan error, time held up by the queue).
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any, Literal, TypeAlias
+
+import numpy as np
+import pandas as pd
+from numpy.typing import ArrayLike
+
+from jadsumo.analysis.twin import twin_comparison
+from jadsumo.scenario.schema import Scenario
+from jadsumo.sim.network import ABV_ID
+
+Outcome: TypeAlias = Literal["proper", "under", "over"]
+
+OUTCOME_TOLERANCE_S = 30.0
+"""Default half-width [s] of the "proper" band of :func:`classify_outcome`.
+
+Proposed (the paper classifies Fig. 1's cases by eye): half an observation period ΔT_m = 60 s.
+t_ep is re-predicted only once per period and the slow-in speed then changes by a bounded
+acceleration, so arrival errors below ΔT_m/2 cannot be attributed to the prediction; at the sag's
+discharge rate (≈ 1750 veh/h) 30 s is about 15 vehicles, one short platoon, whereas Fig. 1(b)/(c)
+failures are a visible stop in the jam or a vacant gap of minutes.
+"""
+
+
+def held_up_time(
+    speed_mps: ArrayLike,
+    v_cmd_mps: ArrayLike,
+    a_si_min_mps2: float,
+    step_s: float,
+    control_step_s: float | None = None,
+) -> float:
+    """Time [s] the AbV was braked harder than slow-in ever brakes (evidence of a jam ahead).
+
+    Eq. 19 bounds the slow-in deceleration by ``a_si_min``; only the AbV's own IDM+ (crash
+    avoidance, eq. 18) or the truth model's safety clip brake it harder, i.e. only slower
+    traffic right ahead. Per control step the commanded acceleration is
+    ``(v_cmd − v)/Δt_vt`` (the command is the speed after one truth step Δt_vt); steps where
+    it is below ``a_si_min`` (by more than 1e-9 m/s²) count ``Δt_c`` each.
+
+    Args:
+        speed_mps: AbV speed at each slow-in control step [m/s].
+        v_cmd_mps: Speed commanded for the next truth step [m/s] (same length).
+        a_si_min_mps2: Slow-in deceleration bound a_si_min [m/s²] (< 0).
+        step_s: Truth step Δt_vt [s].
+        control_step_s: Control step Δt_c [s] (the time one row stands for); default
+            ``step_s``.
+    """
+    v = np.asarray(speed_mps, dtype=np.float64)
+    cmd = np.asarray(v_cmd_mps, dtype=np.float64)
+    if v.shape != cmd.shape:
+        raise ValueError(f"speed_mps, v_cmd_mps: shapes {v.shape} and {cmd.shape} differ")
+    if not (step_s > 0.0 and math.isfinite(step_s)):
+        raise ValueError(f"step_s: {step_s!r} s, must be finite and > 0")
+    dt_c = step_s if control_step_s is None else control_step_s
+    a = (cmd - v) / step_s
+    n = int(np.count_nonzero(a < a_si_min_mps2 - 1e-9))  # NaN commands (no control) never count
+    return n * dt_c
+
+
+def classify_outcome(
+    arrival_s: float,
+    t_ep_true_s: float,
+    tolerance_s: float = OUTCOME_TOLERANCE_S,
+    *,
+    planned_s: float | None = None,
+    held_up: bool = False,
+    crawled: bool = False,
+) -> Outcome:
+    """Control outcome from the AbV's arrival at p_ep vs the true end time (paper Fig. 1).
+
+    With ``e = arrival − t_ep_true``:
+
+    * ``e > +tolerance``: "over" (the end point was overestimated: the AbV left a gap);
+    * ``e < −tolerance``: "under" (it arrived early, i.e. it passed the jam's front before the
+      jam had dissolved; impossible on one lane, where the AbV cannot pass the vehicles ahead);
+    * ``crawled`` (its speed fell below v_si_min, lower than slow-in ever commands): "under";
+    * ``planned_s < t_ep_true − tolerance`` and ``held_up``: "under". On one lane an AbV that
+      steers for an end time ``planned_s`` (its last prediction) more than the tolerance before
+      the true one runs into the jam's tail and queues behind it, arriving *on* time, not early;
+      ``held_up`` is the evidence that it did (its own IDM+ braked it harder than slow-in ever
+      does, eq. 18). Without that evidence (e.g. no jam at all) an early plan is not a failure;
+    * else "proper" (the band edges are "proper").
+
+    Args:
+        arrival_s: Time the controlled AbV reached p_ep [s].
+        t_ep_true_s: True absorbing end time [s] (the uncontrolled AbV of the no-JAD twin).
+        tolerance_s: Half-width of the proper band [s]; default :data:`OUTCOME_TOLERANCE_S`.
+        planned_s: The AbV's planned end time [s]: the last t_ep the controller steered for
+            before the AbV arrived; ``None`` if there was none.
+        held_up: Whether the AbV's own IDM+ braked it harder than ``a_si_min`` during slow-in
+            (crash avoidance, eq. 18: it ran into slower traffic).
+        crawled: Whether its speed between p_jst and p_ep fell below ``v_si_min``.
+    """
+    if not (math.isfinite(arrival_s) and math.isfinite(t_ep_true_s)):
+        raise ValueError(f"arrival_s, t_ep_true_s: {arrival_s!r}, {t_ep_true_s!r}, must be finite")
+    if not (math.isfinite(tolerance_s) and tolerance_s >= 0.0):
+        raise ValueError(f"tolerance_s: {tolerance_s!r} s, must be finite and >= 0")
+    if planned_s is not None and not math.isfinite(planned_s):
+        raise ValueError(f"planned_s: {planned_s!r}, must be finite or None")
+    e = arrival_s - t_ep_true_s
+    if e > tolerance_s:
+        return "over"
+    if e < -tolerance_s or crawled:
+        return "under"
+    if held_up and planned_s is not None and planned_s - t_ep_true_s < -tolerance_s:
+        return "under"
+    return "proper"
+
+
+def _crossing_time(traj: pd.DataFrame, vehicle: str, x: float) -> float | None:
+    """When ``vehicle``'s front reaches chainage x (linear between samples), or None."""
+    tr = traj[traj["vehicle"] == vehicle].sort_values("t_s")
+    p = tr["pos_m"].to_numpy()
+    t = tr["t_s"].to_numpy()
+    hit = np.flatnonzero((p[:-1] < x) & (p[1:] >= x))
+    if hit.size == 0:
+        return None
+    i = int(hit[0])
+    return float(t[i] + (x - p[i]) / (p[i + 1] - p[i]) * (t[i + 1] - t[i]))
+
+
+def jad_metrics(scenario: Scenario, run: Path, twin: Path) -> dict[str, Any]:
+    """Control outcome of a JAD run against its no-JAD twin.
+
+    ``t_ep_true_s``: when the uncontrolled AbV (twin) reaches p_ep; ``arrival_s``: when the
+    controlled one does; ``arrival_error_s`` = arrival − true end time; ``t_ep_final_s``: the
+    last prediction made before the AbV arrived (the end time it steered for);
+    ``plan_error_s`` = t_ep_final − true end time; ``abv_min_speed_mps``: its lowest speed
+    between p_jst and p_ep; ``abv_held_up_s``: how long its own IDM+ braked it harder than
+    slow-in ever does (``a_si_min``; crash avoidance, eq. 18: slower traffic right ahead).
+
+    ``outcome`` (:func:`jadsumo.control.law.classify_outcome`, tolerance ``OUTCOME_TOLERANCE_S``):
+    ``over`` if the AbV arrived more than the tolerance late (a gap left behind the jam);
+    ``under`` if it ran into the jam — on a single lane it cannot pass the vehicles ahead, so
+    an early AbV does not arrive early, it queues: this is detected as its speed dropping below
+    ``jad.v_si_min_mps`` (lower than slow-in ever commands) or as a plan more than the
+    tolerance early together with IDM+ braking harder than slow-in (``abv_held_up_s`` > 0) —
+    else ``proper``. Plus the travel metrics of :func:`twin_comparison` (``delta_att_s`` =
+    ATT_nj − ATT_j, ``delta_afc_ml`` = AFC_nj − AFC_j over the vehicle set of
+    :mod:`jadsumo.analysis.travel`, common to both runs, …).
+    """
+    p_ep = scenario.jad.p_ep_m
+    traj_j = pd.read_parquet(
+        run / "trajectories.parquet", columns=["t_s", "vehicle", "pos_m", "speed_mps"]
+    )
+    traj_n = pd.read_parquet(twin / "trajectories.parquet", columns=["t_s", "vehicle", "pos_m"])
+    t_true = _crossing_time(traj_n, ABV_ID, p_ep)
+    t_arr = _crossing_time(traj_j, ABV_ID, p_ep)
+    abv_j = traj_j[traj_j["vehicle"] == ABV_ID]
+    on = abv_j[abv_j["pos_m"].between(scenario.jad.p_jst_m, p_ep)]
+    v_min = float(on["speed_mps"].min()) if len(on) else None
+    pred = pd.read_parquet(run / "predictions.parquet")
+    before = pred[(pred["t_s"] <= (t_arr if t_arr is not None else np.inf))]["t_ep_s"].dropna()
+    t_final = float(before.iloc[-1]) if len(before) else None
+    abv = pd.read_parquet(run / "abv.parquet")
+    slow = abv[abv["mode"] == "slow-in"]
+    held = held_up_time(
+        slow["speed_mps"].to_numpy(),
+        slow["v_cmd_mps"].to_numpy(),
+        scenario.jad.a_si_min_mps2,
+        scenario.driver.step_s,
+        scenario.jad.control_step_s,
+    )
+    err = None if t_true is None or t_arr is None else t_arr - t_true
+    outcome = (
+        "none"
+        if t_true is None or t_arr is None
+        else classify_outcome(
+            t_arr,
+            t_true,
+            planned_s=t_final,
+            held_up=held > 0.0,
+            crawled=v_min is not None and v_min < scenario.jad.v_si_min_mps,
+        )
+    )
+    return {
+        "t_ep_true_s": t_true,
+        "t_ep_final_s": t_final,
+        "arrival_s": t_arr,
+        "arrival_error_s": err,
+        "plan_error_s": None if t_true is None or t_final is None else t_final - t_true,
+        "outcome": outcome,
+        "outcome_tolerance_s": OUTCOME_TOLERANCE_S,
+        "abv_min_speed_mps": v_min,
+        "abv_held_up_s": held,
+        **twin_comparison(scenario, run, twin),
+    }

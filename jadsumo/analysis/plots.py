@@ -1,0 +1,330 @@
+"""Figures of a run. Every function takes tables (not files) and returns a matplotlib Figure;
+the caller saves it. Nothing here reads files or touches the global pyplot state."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+from matplotlib.axes import Axes
+from matplotlib.collections import LineCollection
+from matplotlib.colors import Normalize
+from matplotlib.figure import Figure
+
+from jadsumo.scenario.schema import Scenario
+
+
+def time_space_diagram(
+    traj: pd.DataFrame,
+    scenario: Scenario,
+    loop_pos_m: np.ndarray | None = None,
+    *,
+    ax: Axes | None = None,
+    every_nth_vehicle: int = 1,
+    v_max: float | None = None,
+    predictions: pd.DataFrame | None = None,
+    twin_traj: pd.DataFrame | None = None,
+) -> Figure:
+    """Trajectories in the time-space plane coloured by speed [m/s] (paper Fig. 5 style).
+
+    The sag (``road.sag_begin_m`` – ``road.sag_end_m``) is shaded and the loops drawn as thin
+    horizontal lines. Positions are shown in km, time in minutes.
+
+    Args:
+        traj: the ``trajectories.parquet`` table.
+        scenario: the run's scenario (for the sag and the road length).
+        loop_pos_m: loop chainages [m] to mark; None to leave them out.
+        ax: draw into this Axes instead of a new figure.
+        every_nth_vehicle: thin out the vehicles for very dense runs.
+        v_max: top of the colour scale [m/s] (default: the driver's v_des).
+        predictions: ``predictions.parquet`` of a JAD run: the carried shadow positions and
+            the predicted absorbing end points (t_ep at p_ep) are drawn.
+        twin_traj: the no-JAD twin's trajectories: its (uncontrolled) AbV is drawn dashed.
+    """
+    if ax is None:
+        fig = Figure(figsize=(10, 5.5), layout="constrained")
+        ax = fig.add_subplot()
+    else:
+        fig = ax.get_figure()  # type: ignore[assignment]
+    road = scenario.road
+    v_top = scenario.driver.v_des_mps if v_max is None else v_max
+    norm = Normalize(vmin=0.0, vmax=v_top)
+    segments: list[np.ndarray] = []
+    colours: list[np.ndarray] = []
+    if not traj.empty:
+        df = traj.sort_values(["vehicle", "t_s"], kind="stable")
+        vehicles = df["vehicle"].to_numpy()
+        keep_ids = pd.unique(vehicles)[::every_nth_vehicle]
+        df = df[df["vehicle"].isin(keep_ids)]
+        t = df["t_s"].to_numpy() / 60.0
+        x = df["pos_m"].to_numpy() / 1000.0
+        v = df["speed_mps"].to_numpy()
+        veh = df["vehicle"].to_numpy()
+        same = veh[1:] == veh[:-1]
+        pts = np.stack([t, x], axis=1)
+        seg = np.stack([pts[:-1], pts[1:]], axis=1)[same]
+        segments = [seg]
+        colours = [(v[:-1][same] + v[1:][same]) / 2]
+    if segments:
+        segs = np.concatenate(segments)  # (n, 2, 2) array: what LineCollection takes fastest
+        lc = LineCollection(segs, cmap="jet_r", norm=norm, linewidths=0.4)  # type: ignore[arg-type]
+        lc.set_array(np.concatenate(colours))
+        ax.add_collection(lc)
+        cb = fig.colorbar(lc, ax=ax, pad=0.01)
+        cb.set_label("speed [m/s]")
+    ax.axhspan(road.sag_begin_m / 1000, road.sag_end_m / 1000, color="0.5", alpha=0.25, lw=0)
+    ax.text(
+        0.005,
+        (road.sag_begin_m + road.sag_end_m) / 2000,
+        " sag",
+        transform=ax.get_yaxis_transform(),
+        va="center",
+        fontsize=8,
+    )
+    if loop_pos_m is not None:
+        for p in np.asarray(loop_pos_m, dtype=float):
+            ax.axhline(p / 1000, color="k", lw=0.3, alpha=0.5)
+    d = scenario.driver  # traffic characteristics changing mid-run (e.g. rain): a dashed line
+    T_old, v_old = d.T_s, d.v_des_mps
+    for t_c, T_new, v_new in zip(d.change_at_s, d.T_after_s, d.v_des_after_mps, strict=True):
+        ax.axvline(t_c / 60, color="k", lw=0.8, ls="--")
+        ax.text(
+            t_c / 60,
+            0.99,
+            f"T {T_old:g}→{T_new:g} s, v_des {v_old:g}→{v_new:g} m/s ",
+            transform=ax.get_xaxis_transform(),
+            rotation=90,
+            ha="right",
+            va="top",
+            fontsize=7,
+            bbox={"facecolor": "white", "alpha": 0.8, "lw": 0, "pad": 1},
+        )
+        T_old, v_old = T_new, v_new
+    tracks: list[tuple[pd.DataFrame | None, str, str]] = [
+        (traj, "-", "AbV"),
+        (twin_traj, "--", "AbV without JAD (twin)"),
+    ]
+    for tdf, style, label in tracks:
+        if tdf is not None and "is_abv" in tdf and tdf["is_abv"].any():
+            a = tdf[tdf["is_abv"]].sort_values("t_s")
+            ax.plot(a.t_s / 60, a.pos_m / 1000, style, color="magenta", lw=1.8, label=label)
+    if predictions is not None and not predictions.empty:
+        ax.plot(
+            predictions.t_s / 60,
+            predictions.shadow_pos_m / 1000,
+            ".",
+            color="k",
+            ms=4,
+            label="shadow (carried)",
+        )
+        ok = predictions.t_ep_s.notna()
+        ax.plot(
+            predictions.t_ep_s[ok] / 60,
+            np.full(int(ok.sum()), scenario.jad.p_ep_m / 1000),
+            "x",
+            color="k",
+            ms=6,
+            label="predicted end point (t_ep, p_ep)",
+        )
+        ax.axhline(scenario.jad.p_ep_m / 1000, color="magenta", lw=0.6, ls=":")
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(loc="lower right", fontsize=8)
+    ax.set_xlim(0, scenario.duration_s / 60)
+    ax.set_ylim(0, road.length_m / 1000)
+    ax.set_xlabel("time [min]")
+    ax.set_ylabel("position [km]")
+    ax.set_title(f"{scenario.name}: time-space diagram (loops as thin lines, sag shaded)")
+    return fig
+
+
+def loop_speed_heatmap(detectors: pd.DataFrame, scenario: Scenario) -> Figure:
+    """60-s loop mean speed [m/s] over time and position (what the estimator sees)."""
+    fig = Figure(figsize=(10, 4), layout="constrained")
+    ax = fig.add_subplot()
+    table = detectors.pivot(index="pos_m", columns="t_s", values="speed_mps")
+    t = table.columns.to_numpy() / 60.0
+    x = table.index.to_numpy() / 1000.0
+    mesh = ax.pcolormesh(
+        t,
+        x,
+        table.to_numpy(),
+        shading="nearest",
+        cmap="jet_r",
+        vmin=0,
+        vmax=scenario.driver.v_des_mps,
+    )
+    fig.colorbar(mesh, ax=ax, pad=0.01).set_label("loop speed [m/s]")
+    ax.set_xlabel("time [min] (end of period)")
+    ax.set_ylabel("loop position [km]")
+    ax.set_title(f"{scenario.name}: loop speeds")
+    return fig
+
+
+def density_comparison(estimates: pd.DataFrame, scenario: Scenario) -> Figure:
+    """Estimated vs trajectory-derived cell densities [veh/km], time-space heat maps side by
+    side (same colour scale)."""
+    fig = Figure(figsize=(12, 4.5), layout="constrained")
+    axes = fig.subplots(1, 2, sharey=True)
+    vmax = max(
+        float(np.nanmax(estimates["density_veh_km"])),
+        float(np.nanmax(estimates["true_density_veh_km"]))
+        if estimates["true_density_veh_km"].notna().any()
+        else 0.0,
+    )
+    mesh = None
+    for ax, col, title in zip(
+        axes,
+        ("density_veh_km", "true_density_veh_km"),
+        (f"estimated ({scenario.estimation.method})", "truth (trajectories)"),
+        strict=True,
+    ):
+        table = estimates.pivot(index="cell", columns="t_s", values=col)
+        t = table.columns.to_numpy() / 60.0
+        x = (
+            estimates.groupby("cell")["x_from_m"].first().to_numpy() + scenario.ctm.cell_m / 2
+        ) / 1000
+        mesh = ax.pcolormesh(
+            t, x, table.to_numpy(), shading="nearest", cmap="viridis", vmin=0, vmax=vmax
+        )
+        ax.axhline(scenario.road.sag_begin_m / 1000, color="w", lw=0.6, ls="--")
+        ax.axhline(scenario.road.sag_end_m / 1000, color="w", lw=0.6, ls="--")
+        ax.set_title(title)
+        ax.set_xlabel("time [min]")
+    axes[0].set_ylabel("position [km]")
+    if mesh is not None:
+        fig.colorbar(mesh, ax=axes, pad=0.01).set_label("density [veh/km]")
+    fig.suptitle(f"{scenario.name}: cell densities at the analysis times (sag dashed)")
+    return fig
+
+
+def parameter_estimates(
+    params: pd.DataFrame, scenario: Scenario, truth: dict[str, float] | None = None
+) -> Figure:
+    """The three FD parameter estimates over time with ±2 sd bands; the values the loops show
+    (``truth``, e.g. metrics' ``fd_true``) as dashed lines."""
+    fig = Figure(figsize=(10, 7), layout="constrained")
+    axes = fig.subplots(3, 1, sharex=True)
+    labels = {
+        "v_fr_mps": "v_fr [m/s]",
+        "rho_cr_nor_veh_km": "ρ_cr,nor [veh/km]",
+        "rho_cr_sag_veh_km": "ρ_cr,sag [veh/km]",
+    }
+    t = params["t_s"].to_numpy() / 60.0
+    for ax, (col, label) in zip(axes, labels.items(), strict=True):
+        mean = params[col].to_numpy()
+        sd = params[f"{col}_sd"].to_numpy()
+        ax.plot(t, mean, color="C0", lw=1.2, label="estimate")
+        if np.isfinite(sd).any():
+            ax.fill_between(
+                t, mean - 2 * sd, mean + 2 * sd, color="C0", alpha=0.2, lw=0, label="±2 sd"
+            )
+        if truth is not None and truth.get(col) is not None:
+            ax.axhline(float(truth[col]), color="k", ls="--", lw=0.8, label="as the loops show")
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    axes[0].legend(loc="best", fontsize=8)
+    axes[-1].set_xlabel("time [min]")
+    fig.suptitle(f"{scenario.name}: FD parameter estimates ({scenario.estimation.method})")
+    return fig
+
+
+def benefits_chart(summary: pd.DataFrame, threshold_s: float = -6.0) -> Figure:
+    """ΔATT [s/veh] and ΔAFC [ml/veh] without vs with DA per case (paper Fig. 6 style).
+
+    Red labels: a significant deterioration (ΔATT below ``threshold_s``); orange labels: with
+    DA the benefit is smaller than without DA.
+    """
+    fig = Figure(figsize=(11, 4.5), layout="constrained")
+    axes = fig.subplots(1, 2)
+    groups = sorted({c.removesuffix("-da").removesuffix("-noda") for c in summary["case"]})
+    x = np.arange(len(groups))
+    for ax, col, unit in zip(
+        axes, ("delta_att_s", "delta_afc_ml"), ("s/veh", "ml/veh"), strict=True
+    ):
+        vals = {
+            da: [_value(summary, f"{g}-{'da' if da else 'noda'}", col) for g in groups]
+            for da in (False, True)
+        }
+        for k, (da, label) in enumerate(((False, "without DA"), (True, "with DA"))):
+            bars = ax.bar(x + (k - 0.5) * 0.38, vals[da], 0.38, label=label, color=f"C{k}")
+            for i, (b, v) in enumerate(zip(bars, vals[da], strict=True)):
+                if not np.isfinite(v):
+                    continue
+                colour = "k"
+                if col == "delta_att_s" and v < threshold_s:
+                    colour = "red"
+                elif da and np.isfinite(vals[False][i]) and v < vals[False][i]:
+                    colour = "orange"
+                ax.annotate(
+                    f"{v:.1f}",
+                    (b.get_x() + b.get_width() / 2, v),
+                    ha="center",
+                    va="bottom" if v >= 0 else "top",
+                    fontsize=8,
+                    color=colour,
+                )
+        ax.axhline(0, color="k", lw=0.6)
+        if col == "delta_att_s":
+            ax.axhline(threshold_s, color="red", lw=0.6, ls="--")
+        ax.set_xticks(x, [g.removeprefix("paper-") for g in groups])
+        ax.set_ylabel(f"{'ΔATT' if col == 'delta_att_s' else 'ΔAFC (VT-Micro)'} [{unit}]")
+        ax.grid(alpha=0.3, axis="y")
+    axes[0].legend(fontsize=8)
+    fig.suptitle(
+        "Benefits of JAD without and with DA (red: significant deterioration; "
+        "orange: DA improves less than no DA)"
+    )
+    return fig
+
+
+def _value(summary: pd.DataFrame, case: str, col: str) -> float:
+    row = summary[summary["case"] == case]
+    if row.empty or row[col].isna().all():
+        return float("nan")
+    return float(row[col].iloc[0])
+
+
+def sensitivity_chart(summary: pd.DataFrame, threshold_s: float = -6.0) -> Figure:
+    """ΔATT over the grid of initial v_fr × ρ_cr,sag, without and with DA (one row per ρ_cr,nor).
+
+    Each cell shows ΔATT [s/veh] and the outcome's initial (P proper, U under, O over); red
+    text marks a significant deterioration (ΔATT below ``threshold_s``).
+    """
+    cols = ["v_fr_ini_mps", "rho_cr_nor_ini_veh_km", "rho_cr_sag_ini_veh_km"]
+    rows = summary.dropna(subset=cols)
+    v_levels = sorted(rows[cols[0]].unique())
+    nor_levels = sorted(rows[cols[1]].unique())
+    sag_levels = sorted(rows[cols[2]].unique())
+    fig = Figure(figsize=(9, 3.2 * len(nor_levels) + 0.6), layout="constrained")
+    axes = np.atleast_2d(fig.subplots(len(nor_levels), 2, squeeze=False))
+    finite = rows["delta_att_s"].dropna().astype(float)
+    lim = max(abs(float(finite.min())), abs(float(finite.max())), 1.0) if len(finite) else 1.0
+    norm = Normalize(-lim, lim)
+    image = None
+    for r, nor in enumerate(nor_levels):
+        for k, da in enumerate((False, True)):
+            ax: Axes = axes[r, k]
+            grid = np.full((len(sag_levels), len(v_levels)), np.nan)
+            sub = rows[(rows[cols[1]] == nor) & (rows["da"] == da)]
+            for row in sub.itertuples():
+                i = sag_levels.index(getattr(row, cols[2]))
+                j = v_levels.index(getattr(row, cols[0]))
+                value = row.delta_att_s
+                grid[i, j] = np.nan if value is None else float(value)
+                outcome = str(row.outcome)[:1].upper() if isinstance(row.outcome, str) else "?"
+                text = "n/a" if not np.isfinite(grid[i, j]) else f"{grid[i, j]:.1f}"
+                bad = np.isfinite(grid[i, j]) and grid[i, j] < threshold_s
+                ax.text(j, i, f"{text}\n{outcome}", ha="center", va="center", fontsize=9,
+                        color="#c00000" if bad else "k",
+                        weight="bold" if bad else "normal")  # fmt: skip
+            image = ax.imshow(
+                grid, cmap="RdYlGn", norm=norm, origin="lower", aspect="auto", alpha=0.55
+            )
+            ax.set_xticks(range(len(v_levels)), [f"{v:g}" for v in v_levels])
+            ax.set_yticks(range(len(sag_levels)), [f"{s:g}" for s in sag_levels])
+            ax.set_xlabel("initial v_fr [m/s]")
+            ax.set_ylabel("initial ρ_cr,sag [veh/km]")
+            ax.set_title(f"{'with' if da else 'without'} DA, initial ρ_cr,nor = {nor:g} veh/km")
+    if image is not None:
+        fig.colorbar(image, ax=axes, label="ΔATT [s/veh] (positive: JAD helped)")
+    fig.suptitle("Sensitivity to the initial parameters (P proper, U under, O over)")
+    return fig

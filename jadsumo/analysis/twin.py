@@ -1,0 +1,60 @@
+"""A JAD run against its no-JAD twin: ATT, AFC, TTS and delay over their common
+vehicle set.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+from jadsumo.analysis.travel import (
+    abv_metrics,
+    att_set,
+    att_window,
+    free_flow_travel_time,
+    json_number,
+    road_totals,
+    travel_scores,
+)
+from jadsumo.scenario.schema import Scenario
+from jadsumo.units import VEH_S_PER_VEH_H
+
+
+def twin_comparison(scenario: Scenario, run: Path, twin: Path) -> dict[str, Any]:
+    """A JAD run (j) against its no-JAD twin (nj) over their common vehicle set.
+
+    The set and its window are :func:`jadsumo.analysis.travel.att_set` over both runs' tables:
+    ``att_j_s, att_nj_s, afc_j_ml, afc_nj_ml`` over it, ``delta_att_s`` = ATT_nj − ATT_j,
+    ``delta_afc_ml`` = AFC_nj − AFC_j, ``delta_tts_veh_h`` = TTS_nj − TTS_j (= the delay
+    difference over the set), ``delta_att_vehicles``, ``delta_att_window_s``;
+    ``delta_delay_total_veh_h``: the difference of the road totals (every vehicle, those still
+    on the road at the end included); and the twin's AbV (``abv_*_nj``). Positive deltas =
+    JAD helped.
+    """
+    tj = pd.read_parquet(run / "travel_times.parquet")
+    tn = pd.read_parquet(twin / "travel_times.parquet")
+    window = att_window(scenario.output.att_window_s, [tj, tn], scenario.duration_s)
+    ids, _ = att_set([tj, tn], window)
+    free_s = free_flow_travel_time(scenario)
+    j, nj = travel_scores(tj, ids, free_s), travel_scores(tn, ids, free_s)
+    cols = ["t_s", "vehicle", "pos_m", "speed_mps"]
+    trj = pd.read_parquet(run / "trajectories.parquet", columns=cols)
+    trn = pd.read_parquet(twin / "trajectories.parquet", columns=cols)
+    ends = (scenario.duration_s, scenario.road.length_m, scenario.driver.v_des_mps)
+    delay_j = road_totals(tj, trj, *ends)[1]
+    delay_nj = road_totals(tn, trn, *ends)[1]
+    return {
+        "att_j_s": json_number(j["att_s"]),
+        "att_nj_s": json_number(nj["att_s"]),
+        "afc_j_ml": json_number(j["afc_ml"]),
+        "afc_nj_ml": json_number(nj["afc_ml"]),
+        "delta_att_s": json_number(nj["att_s"] - j["att_s"]),
+        "delta_afc_ml": json_number(nj["afc_ml"] - j["afc_ml"]),
+        "delta_tts_veh_h": (nj["tts_s"] - j["tts_s"]) / VEH_S_PER_VEH_H,
+        "delta_att_vehicles": len(ids),
+        "delta_att_window_s": list(window),
+        "delta_delay_total_veh_h": (delay_nj - delay_j) / VEH_S_PER_VEH_H,
+        **abv_metrics(tn, trn, "_nj"),
+    }

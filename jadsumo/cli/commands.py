@@ -1,0 +1,239 @@
+"""Command line: ``jadsumo run | plot | estimate | paper | sweep | replay | net | bench``.
+
+Each ``cmd_*`` turns parsed arguments into one call of the layer below and prints its summary;
+the arguments themselves are :mod:`jadsumo.cli.parser`.
+
+Exit status: 0 success, 2 bad input (one clear line on stderr, nothing written), 1 anything else.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from jadsumo.cli.parser import EXIT_BAD_INPUT, EXIT_FAIL, EXIT_INTERRUPTED, EXIT_OK, build_parser
+from jadsumo.rundir import OutputRefused
+from jadsumo.scenario.errors import ScenarioError
+from jadsumo.scenario.loading import load_scenario
+
+if TYPE_CHECKING:
+    from jadsumo.experiments.executors import Executor
+    from jadsumo.experiments.grid import Plan
+
+
+class BadInput(Exception):
+    """Anything the user can fix in the command or its files (exit status 2)."""
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from jadsumo.experiments.run import kept_result, run_scenario
+
+    scenario = load_scenario(args.scenario, args.overrides)
+    out = args.out if args.out is not None else Path("runs") / scenario.name
+    m = None if args.force else kept_result(out, "run", scenario)
+    if m is not None:
+        print(f"{out}: a complete run of the same scenario is there; kept (--force runs it again)")
+    else:
+        progress = not args.no_progress and sys.stderr.isatty()
+        m = run_scenario(scenario, out, progress=progress, force=args.force)
+    att = "n/a" if m["att_s"] is None else f"{m['att_s']:.1f} s"
+    print(
+        f"{out}: {m['n_vehicles']} vehicles, ATT {att}, collisions {m['collisions']}, "
+        f"wall {m['wall_s']:.1f} s"
+    )
+    return EXIT_OK
+
+
+def cmd_plot(args: argparse.Namespace) -> int:
+    from jadsumo.experiments.report import run_figures
+    from jadsumo.rundir import require_run_dir, save_figure
+
+    try:
+        run_dir = require_run_dir(
+            args.run_dir, ("scenario.toml", "trajectories.parquet", "detectors.parquet")
+        )
+    except FileNotFoundError as exc:
+        raise BadInput(str(exc)) from None
+    for name, fig in run_figures(run_dir).items():
+        save_figure(fig, run_dir / name, 150)
+        print(run_dir / name)
+    return EXIT_OK
+
+
+def cmd_estimate(args: argparse.Namespace) -> int:
+    from jadsumo.experiments.run import (
+        default_estimate_dir,
+        estimate_run,
+        estimate_scenario,
+        kept_result,
+    )
+    from jadsumo.rundir import require_run_dir
+
+    try:
+        run_dir = require_run_dir(
+            args.run_dir, ("scenario.toml", "trajectories.parquet", "detectors.parquet")
+        )
+    except FileNotFoundError as exc:
+        raise BadInput(str(exc)) from None
+    out = default_estimate_dir(run_dir, args.method) if args.out is None else args.out
+    scenario = estimate_scenario(run_dir, args.method, args.overrides)
+    m = None if args.force else kept_result(out, "estimate", scenario)
+    if m is not None:
+        print(f"{out}: an estimate with the same settings is there; kept (--force runs it again)")
+    else:
+        out, m = estimate_run(run_dir, args.method, args.overrides, out, force=args.force)
+    rmse = m["density_rmse_veh_km"]
+    print(
+        f"{out}: {args.method}, density RMSE "
+        f"{'n/a' if rmse is None else f'{rmse:.2f} veh/km'}, final v_fr {m['v_fr_final_mps']} m/s"
+    )
+    return EXIT_OK
+
+
+def _executor(args: argparse.Namespace) -> Executor:
+    from jadsumo.experiments.executors import make_executor, ray_available
+
+    if args.jobs < 1:
+        raise BadInput(f"--jobs {args.jobs}: must be >= 1")
+    if args.backend == "ray" and not ray_available():
+        raise BadInput("--backend ray: Ray is not installed; pip install 'jadsumo[ray]'")
+    if args.address is not None and args.backend != "ray":
+        raise BadInput(f"--address {args.address!r}: only with --backend ray")
+    return make_executor(args.backend, args.jobs, args.address)
+
+
+def _run_plan(args: argparse.Namespace, plan: Plan, out: Path) -> list[dict[str, Any]] | None:
+    """Execute a plan; None if interrupted (complete runs are kept, the rest resumes later)."""
+    from jadsumo.experiments.sweep import check_out_dir, execute
+
+    executor = _executor(args)
+    check_out_dir(out, plan.runs)
+    try:
+        runs = execute(plan, out, executor, progress=not args.no_progress)
+    except KeyboardInterrupt:
+        done = sum((out / r.name / "metrics.json").is_file() for r in plan.runs)
+        print(
+            f"jadsumo {args.command}: interrupted: {done} of {len(plan.runs)} runs are complete "
+            f"in {out}; run the same command again to resume",
+            file=sys.stderr,
+        )
+        return None
+    for r in runs:
+        print(f"{r['case']}: {r['status']}" + (f" ({r['error']})" if "error" in r else ""))
+    return runs
+
+
+def cmd_paper(args: argparse.Namespace) -> int:
+    from jadsumo.experiments.report import paper_plan, write_paper_report
+
+    _executor(args)  # bad --jobs/--backend fail before anything is resolved
+    robustness = not args.no_robustness
+    p = paper_plan(args.sensitivity, robustness, tuple(args.overrides))
+    out: Path = args.out
+    runs = _run_plan(args, p, out)
+    if runs is None:
+        return EXIT_INTERRUPTED
+    print(write_paper_report(out, p, runs, args.sensitivity, robustness))
+    return EXIT_FAIL if any(r["status"] == "failed" for r in runs) else EXIT_OK
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from jadsumo.experiments.grid import load_grid, plan
+    from jadsumo.experiments.sweep import summarise, write_summary
+
+    _executor(args)
+    p = plan(load_grid(args.grid))
+    out: Path = args.out if args.out is not None else Path("runs") / args.grid.stem
+    runs = _run_plan(args, p, out)
+    if runs is None:
+        return EXIT_INTERRUPTED
+    summary = summarise(out, p, runs)
+    write_summary(out, summary, runs)
+    print(out / "summary.csv")
+    return EXIT_FAIL if any(r["status"] == "failed" for r in runs) else EXIT_OK
+
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    from jadsumo.experiments.replay import ReplayError, replay
+    from jadsumo.rundir import require_run_dir
+
+    try:
+        run_dir = require_run_dir(
+            args.run_dir, ("scenario.toml", "trajectories.parquet", "net/sag.net.xml")
+        )
+        if args.screenshot is not None and not args.screenshot.parent.is_dir():
+            raise BadInput(f"--screenshot {str(args.screenshot)!r}: no such directory")
+        r = replay(
+            run_dir,
+            t_from=args.t_from,
+            t_until=args.t_until,
+            speed=args.speed,
+            screenshot=args.screenshot,
+        )
+    except (FileNotFoundError, ReplayError) as exc:
+        raise BadInput(str(exc)) from None
+    print(json.dumps(r, indent=2))
+    return EXIT_OK
+
+
+def cmd_net(args: argparse.Namespace) -> int:
+    from jadsumo.sim.network import write_sumo_net
+
+    scenario = load_scenario(args.scenario, args.overrides)
+    for path in write_sumo_net(scenario, args.out, force=args.force):
+        print(path)
+    return EXIT_OK
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    from jadsumo.experiments.bench import format_report, run_bench
+
+    try:
+        steps = [float(s) for s in args.steps.split(",")]
+    except ValueError:
+        raise BadInput(f"--steps {args.steps!r}: expected comma-separated numbers") from None
+    if args.repeat < 1:
+        raise BadInput(f"--repeat {args.repeat}: must be >= 1")
+    if args.duration <= 0:
+        raise BadInput(f"--duration {args.duration}: must be > 0")
+    if args.sweep < 0:
+        raise BadInput(f"--sweep {args.sweep}: must be >= 0")
+    if args.sweep_duration is not None and args.sweep_duration <= 0:
+        raise BadInput(f"--sweep-duration {args.sweep_duration}: must be > 0")
+    base = load_scenario(args.scenario, args.overrides)
+    report = run_bench(
+        base, steps, args.duration, args.repeat, args.sweep, args.sweep_duration or base.duration_s
+    )
+    print(json.dumps(report, indent=2) if args.json else format_report(report))
+    return EXIT_OK
+
+
+COMMANDS = {
+    "run": cmd_run,
+    "plot": cmd_plot,
+    "estimate": cmd_estimate,
+    "replay": cmd_replay,
+    "paper": cmd_paper,
+    "sweep": cmd_sweep,
+    "net": cmd_net,
+    "bench": cmd_bench,
+}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return COMMANDS[args.command](args)
+    except (ScenarioError, BadInput, OutputRefused) as exc:
+        print(f"jadsumo {args.command}: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print(f"jadsumo {args.command}: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except Exception as exc:
+        print(f"jadsumo {args.command}: failed: {type(exc).__name__}: {exc}", file=sys.stderr)
+        return EXIT_FAIL

@@ -1,0 +1,169 @@
+"""The command line's arguments: one argparse tree for ``jadsumo run | plot | estimate | paper |
+sweep | replay | net | bench``, with one-line errors (exit status 2)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import NoReturn
+
+from jadsumo import __version__
+from jadsumo.scenario.loading import list_presets
+
+EXIT_OK, EXIT_FAIL, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
+
+
+def _add_scenario_args(p: argparse.ArgumentParser, positional: bool = True) -> None:
+    if positional:
+        p.add_argument(
+            "scenario",
+            nargs="?",
+            default="default",
+            help=f"a scenario TOML file or a preset ({', '.join(list_presets())}); "
+            "default: %(default)s",
+        )
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="SECTION.KEY=VALUE",
+        help="override one field (repeatable), e.g. --set driver.step_s=0.01",
+    )
+
+
+def _add_executor_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--jobs", type=int, default=2, help="parallel runs (default: %(default)s)")
+    p.add_argument(
+        "--backend",
+        choices=["local", "ray"],
+        default="local",
+        help="local: one process per run on this machine; ray: one Ray task per run "
+        "(pip install 'jadsumo[ray]') (default: %(default)s)",
+    )
+    p.add_argument(
+        "--address",
+        help="Ray: the cluster to join ('auto', HOST:PORT or ray://HOST:10001); "
+        "default: start a local one with --jobs CPUs",
+    )
+    p.add_argument("--no-progress", action="store_true", help="no progress bar or lines")
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors (exit status 2), like every other bad input here."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = _Parser(
+        prog="jadsumo",
+        description="SUMO co-simulation of jam-absorption driving with data assimilation.",
+    )
+    ap.add_argument("--version", action="version", version=f"jadsumo {__version__}")
+    sub = ap.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    p = sub.add_parser("run", help="one run of a scenario into a run directory")
+    _add_scenario_args(p)
+    p.add_argument(
+        "--out",
+        type=Path,
+        help="the run directory: new, empty, or a jadsumo run (a complete run of the same "
+        "resolved scenario is kept and reported, not rewritten) (default: runs/<name>)",
+    )
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="replace a jadsumo run of another scenario at --out "
+        "(never a folder jadsumo did not write)",
+    )
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+    p = sub.add_parser("plot", help="figures of a finished run, PNGs into RUN_DIR")
+    p.add_argument("run_dir", type=Path)
+
+    p = sub.add_parser("estimate", help="re-run only the estimation on a finished run")
+    p.add_argument("run_dir", type=Path)
+    p.add_argument("--method", choices=["ekf", "open-loop"], default="ekf")
+    p.add_argument("--out", type=Path, help="default: RUN_DIR/estimate-<method>")
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="replace a jadsumo estimate of other settings at --out "
+        "(never a folder jadsumo did not write)",
+    )
+    _add_scenario_args(p, positional=False)
+
+    p = sub.add_parser("paper", help="the paper's experiment set, in parallel")
+    p.add_argument("--out", type=Path, default=Path("runs/paper"), help="default: %(default)s")
+    _add_executor_args(p)
+    p.add_argument(
+        "--sensitivity",
+        choices=["none", "small", "full"],
+        default="small",
+        help="the grid of initial v_fr, ρ_cr,nor, ρ_cr,sag: small = 3×1×3, full = 3×3×3, "
+        "each without and with DA (default: %(default)s)",
+    )
+    p.add_argument(
+        "--no-robustness",
+        action="store_true",
+        help="skip the robustness runs (loop noise, loop faults, rain; 17 runs)",
+    )
+    _add_scenario_args(p, positional=False)
+
+    p = sub.add_parser("sweep", help="any grid of scenarios (GRID.toml), in parallel, resumable")
+    p.add_argument("grid", type=Path, help="the grid file (see README: Sweeps)")
+    p.add_argument("--out", type=Path, help="default: runs/<GRID file name>")
+    _add_executor_args(p)
+
+    p = sub.add_parser("replay", help="the run again, exactly, in sumo-gui")
+    p.add_argument("run_dir", type=Path)
+    p.add_argument("--from", dest="t_from", type=float, default=0.0, help="fast-forward to T s")
+    p.add_argument("--until", dest="t_until", type=float, help="stop at T s (default: the end)")
+    p.add_argument("--speed", type=float, default=1.0, help="times real time (default: 1)")
+    p.add_argument("--screenshot", type=Path, help="save a PNG of the view at --until, then quit")
+
+    p = sub.add_parser("net", help="regenerate the SUMO network (sumo_net/)")
+    p.add_argument("--scenario", default="default", help="scenario file or preset")
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=Path("sumo_net"),
+        help="new, empty, or a folder jadsumo net wrote that holds only its files "
+        "(default: %(default)s)",
+    )
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="replace a jadsumo net folder that holds other files too "
+        "(never a folder jadsumo did not write)",
+    )
+    _add_scenario_args(p, positional=False)
+
+    p = sub.add_parser("bench", help="jadsumo's truth generator vs plain SUMO, side by side")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--repeat", type=int, default=3, help="repetitions (default: %(default)s)")
+    p.add_argument("--duration", type=float, default=1800.0, help="simulated seconds per run")
+    p.add_argument("--scenario", default="default", help="scenario file or preset")
+    p.add_argument(
+        "--steps",
+        default="0.1,0.01",
+        help="comma-separated driver.step_s values (default: %(default)s)",
+    )
+    p.add_argument(
+        "--sweep",
+        type=int,
+        default=4,
+        metavar="N",
+        help="also time a sweep of N runs on 1 and on 2 local workers (0: skip; "
+        "default: %(default)s)",
+    )
+    p.add_argument(
+        "--sweep-duration",
+        type=float,
+        metavar="S",
+        help="simulated seconds of each sweep run (default: the scenario's duration_s)",
+    )
+    _add_scenario_args(p, positional=False)
+    return ap

@@ -1,0 +1,149 @@
+"""The JAD controller: the thin stateful wrapper around :mod:`jadsumo.control.law` used by the
+clock.
+
+Every observation period, right after the estimator's analysis, :meth:`JADController.on_period`
+runs the CTM forward from the current estimate (future inflow: persistence of the period's
+entrance flow) and walks the AbV's shadow through it to predict t_ep (paper eqs. 13-16). The
+shadow is seeded with the AbV's position at the first prediction after it entered the road (JAD
+start); afterwards its position is carried from period to period along the previous prediction
+(the paper: only the AbV's initial position is given). Every control step Δt_c,
+:meth:`JADController.acceleration` applies eqs. 17-21. Until the first prediction the AbV drives by
+IDM+ (mode "free"); if the shadow does not reach p_ep within the horizon the JAD law's fallback
+applies (``JADParams.fallback``) and the run's log says so.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+
+import pandas as pd
+
+from jadsumo.control.forecast import predict_states
+from jadsumo.control.law import JADParams, Mode, abv_acceleration
+from jadsumo.control.shadow import ShadowResult
+from jadsumo.control.shadow import shadow_trajectory as walk_shadow
+from jadsumo.estimation.periodic import PeriodicEstimation
+from jadsumo.scenario.schema import Scenario
+
+log = logging.getLogger(__name__)
+
+
+def jad_params(scenario: Scenario) -> JADParams:
+    j = scenario.jad
+    return JADParams(
+        p_jst_m=j.p_jst_m,
+        p_jen_m=j.p_jen_m,
+        p_ep_m=j.p_ep_m,
+        a_si_min_mps2=j.a_si_min_mps2,
+        a_si_max_mps2=j.a_si_max_mps2,
+        v_si_min_mps=j.v_si_min_mps,
+        v_des_mps=scenario.driver.v_des_mps,
+        control_step_s=j.control_step_s,
+    )
+
+
+@dataclass
+class Prediction:
+    t_s: float
+    shadow_pos_m: float
+    t_ep_s: float | None
+
+
+class JADController:
+    """Predicts t_ep once per period and commands the AbV every control step."""
+
+    def __init__(self, scenario: Scenario, estimation: PeriodicEstimation) -> None:
+        self.scenario = scenario
+        self.est = estimation
+        self.params = jad_params(scenario)
+        self.horizon_steps = math.ceil(scenario.jad.horizon_s / scenario.ctm.step_s)
+        self.period_s = scenario.detectors.period_s
+        self.started = False
+        self.finished = False
+        self.t_ep: float | None = None
+        self._last: ShadowResult | None = None
+        self.predictions: list[Prediction] = []
+        self.abv_rows: list[tuple[float, float, float, float, str]] = []
+        self.warnings: list[str] = []
+
+    def on_period(self, t_s: float, abv_pos_m: float | None) -> None:
+        """Predict t_ep at the end of a period (after the analysis); ``abv_pos_m`` is the AbV's
+        chainage if it is on the road, else None."""
+        if self.finished:
+            return
+        if self.started and (abv_pos_m is None or abv_pos_m > self.params.p_jen_m):
+            self.finished = True  # slow-in is over (fast-out or gone): no more predictions
+            return
+        if not self.started:
+            if abv_pos_m is None or abv_pos_m < self.params.p_jst_m:
+                return
+            self.started = True
+            shadow = abv_pos_m  # JAD start: the only time the AbV's own position is used
+        else:
+            assert self._last is not None and self._last.carried_m is not None
+            shadow = self._last.carried_m
+        est = self.est.estimator
+        grid = self.est.grid
+        states = predict_states(
+            est.densities,
+            est.theta,
+            grid,
+            self.est.rho_jam,
+            self.est.last_inflow_vps,
+            self.horizon_steps,
+        )
+        res = walk_shadow(
+            shadow,
+            t_s,
+            states,
+            grid,
+            est.theta,
+            self.est.rho_jam,
+            self.params.p_ep_m,
+            carry_s=self.period_s,
+        )
+        self._last = res
+        if res.t_ep_s is not None:
+            self.t_ep = res.t_ep_s
+        elif shadow < self.params.p_ep_m:
+            msg = (
+                f"t = {t_s:g} s: the shadow (at {shadow:.0f} m) does not reach p_ep = "
+                f"{self.params.p_ep_m:g} m within the {self.scenario.jad.horizon_s:g} s "
+                f"horizon; fallback: {self.params.fallback}"
+            )
+            log.warning(msg)
+            self.warnings.append(msg)
+            self.t_ep = None
+        # else: the carried shadow has passed p_ep: keep the last t_ep
+        self.predictions.append(Prediction(t_s, shadow, self.t_ep))
+
+    def acceleration(
+        self, t_s: float, pos_m: float, v_mps: float, a_des: float
+    ) -> tuple[float, Mode]:
+        """The AbV's acceleration [m/s²] for the next control step (eq. 17)."""
+        a, mode = abv_acceleration(
+            pos_m, v_mps, t_s, self.t_ep, a_des, self.params, active=self.started
+        )
+        return a, mode
+
+    def record(self, t_s: float, pos_m: float, v_mps: float, v_cmd: float, mode: str) -> None:
+        self.abv_rows.append((t_s, pos_m, v_mps, v_cmd, mode))
+
+    # -- tables ------------------------------------------------------------------------------
+    def predictions_table(self) -> pd.DataFrame:
+        """``t_s, shadow_pos_m, t_ep_s`` (NaN where no t_ep could be predicted)."""
+        return pd.DataFrame(
+            {
+                "t_s": [p.t_s for p in self.predictions],
+                "shadow_pos_m": [p.shadow_pos_m for p in self.predictions],
+                "t_ep_s": [math.nan if p.t_ep_s is None else p.t_ep_s for p in self.predictions],
+            }
+        )
+
+    def abv_table(self) -> pd.DataFrame:
+        """``t_s, pos_m, speed_mps, v_cmd_mps, mode`` every control step the AbV is on the road."""
+        return pd.DataFrame(
+            self.abv_rows, columns=["t_s", "pos_m", "speed_mps", "v_cmd_mps", "mode"]
+        )

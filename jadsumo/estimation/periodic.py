@@ -1,0 +1,171 @@
+"""Loop data → estimator, one observation period at a time (the same path online and offline).
+
+At the end of every observation period ΔT_m the co-simulation hands the period's loop data to
+:class:`PeriodicEstimation`, which runs the ΔT_m/Δt_s CTM forecasts of the period with the
+entrance loop's flow of that period as the upstream inflow (known at the end of the period, so
+this is causal), then the analysis with the period's flows and occupancies (paper eqs. 8-12).
+``jadsumo estimate`` feeds a finished run's ``detectors.parquet`` through the very same class, so
+an estimate re-run offline equals the one made during the run.
+
+Missing data: a loop value that is NaN (dropout) is left out of the analysis, not fed as zero;
+a missing entrance flow keeps the last inflow (persistence).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import cast
+
+import numpy as np
+import pandas as pd
+
+from jadsumo.estimation.base import Estimator
+from jadsumo.estimation.config import EstimationConfig
+from jadsumo.estimation.ctm import CTMGrid
+from jadsumo.estimation.ekf import make_estimator
+from jadsumo.estimation.observation import LoopLayout
+from jadsumo.numeric import FloatArray
+from jadsumo.scenario.schema import Scenario
+from jadsumo.units import pct_to_fraction, si_to_veh_km, veh_h_to_si, veh_km_to_si
+
+PARAMETERS = ("v_fr_mps", "rho_cr_nor_veh_km", "rho_cr_sag_veh_km")
+
+
+def ctm_grid(scenario: Scenario) -> CTMGrid:
+    c = scenario.ctm
+    return CTMGrid.from_road(scenario.road.length_m, c.cell_m, c.step_s, c.sag_cells_from_m)
+
+
+def estimation_config(scenario: Scenario) -> EstimationConfig:
+    """The estimator's settings in SI units from the scenario's ``[estimation]``."""
+    e = scenario.estimation
+    return EstimationConfig(
+        flow_sd_vps=veh_h_to_si(e.flow_sd_veh_h),
+        occupancy_sd=pct_to_fraction(e.occupancy_sd_pct),
+        density_process_sd_vpm=veh_km_to_si(e.density_process_sd_veh_km),
+        v_fr_walk_sd_mps=e.v_fr_walk_sd_mps,
+        rho_cr_walk_sd_vpm=veh_km_to_si(e.rho_cr_walk_sd_veh_km),
+        density_init_sd_vpm=veh_km_to_si(e.density_init_sd_veh_km),
+        v_fr_init_sd_mps=e.v_fr_init_sd_mps,
+        rho_cr_init_sd_vpm=veh_km_to_si(e.rho_cr_init_sd_veh_km),
+        v_fr_min_mps=e.v_fr_min_mps,
+        v_fr_max_mps=e.v_fr_max_mps,
+        rho_cr_min_vpm=veh_km_to_si(e.rho_cr_min_veh_km),
+        rho_cr_max_vpm=veh_km_to_si(e.rho_cr_max_veh_km),
+        observation_period_s=scenario.detectors.period_s,
+    )
+
+
+def initial_theta(scenario: Scenario) -> FloatArray:
+    """θ_ini = [v_fr, ρ_cr,nor, ρ_cr,sag] in SI from ``[ctm]``."""
+    c = scenario.ctm
+    return np.array(
+        [c.v_fr_mps, veh_km_to_si(c.rho_cr_nor_veh_km), veh_km_to_si(c.rho_cr_sag_veh_km)]
+    )
+
+
+@dataclass
+class _Record:
+    t_s: float
+    rho: FloatArray
+    rho_sd: FloatArray
+    theta: FloatArray
+    theta_sd: FloatArray
+
+
+class PeriodicEstimation:
+    """Drives an :class:`~jadsumo.estimation.ekf.Estimator` with one loop period at a time."""
+
+    def __init__(self, scenario: Scenario, method: str | None = None) -> None:
+        self.scenario = scenario
+        self.method = scenario.estimation.method if method is None else method
+        self.grid = ctm_grid(scenario)
+        self.layout = LoopLayout.every(
+            self.grid, scenario.detectors.spacing_m, scenario.driver.length_m
+        )
+        self.rho_jam = veh_km_to_si(scenario.ctm.rho_jam_veh_km)
+        self.estimator: Estimator = make_estimator(
+            self.method,
+            self.grid,
+            self.rho_jam,
+            initial_theta(scenario),
+            self.layout,
+            estimation_config(scenario),
+        )
+        self.forecasts_per_period = round(scenario.detectors.period_s / scenario.ctm.step_s)
+        self.records: list[_Record] = []
+        self.last_inflow_vps = 0.0
+        self.min_eig: float = np.inf  # smallest covariance eigenvalue seen at an analysis
+        self.max_asym: float = 0.0  # largest |P - P^T| seen
+
+    def period(self, t_s: float, flow_veh_h: FloatArray, occupancy_pct: FloatArray) -> None:
+        """Assimilate the loop data of the period ending at ``t_s`` (one value per loop)."""
+        flow = veh_h_to_si(np.asarray(flow_veh_h, dtype=float))
+        occ = pct_to_fraction(np.asarray(occupancy_pct, dtype=float))
+        inflow = float(flow[0])
+        if np.isfinite(inflow):
+            self.last_inflow_vps = inflow  # persistence for the JAD prediction
+        for _ in range(self.forecasts_per_period):
+            self.estimator.forecast(inflow)
+        y = np.concatenate([flow, occ])
+        self.estimator.analyse(y, np.isfinite(y))
+        p = self.estimator.covariance
+        if np.all(np.isfinite(p)):  # the open loop carries no covariance
+            self.max_asym = max(self.max_asym, float(np.max(np.abs(p - p.T))))
+            self.min_eig = min(self.min_eig, float(np.linalg.eigvalsh(p)[0]))
+        self.records.append(
+            _Record(
+                t_s,
+                self.estimator.densities,
+                self.estimator.density_sd,
+                self.estimator.theta,
+                self.estimator.theta_sd,
+            )
+        )
+
+    def feed(self, detectors: pd.DataFrame) -> None:
+        """Assimilate a whole ``detectors.parquet`` table, period by period."""
+        for t, g in detectors.sort_values(["t_s", "pos_m"]).groupby("t_s", sort=True):
+            t_end = float(cast(float, t))
+            self.period(t_end, g["flow_veh_h"].to_numpy(), g["occupancy_pct"].to_numpy())
+
+    # -- tables ------------------------------------------------------------------------------
+    @property
+    def times_s(self) -> FloatArray:
+        return np.array([r.t_s for r in self.records])
+
+    def estimates_table(
+        self, true_density_vpm: FloatArray | None = None, true_speed_mps: FloatArray | None = None
+    ) -> pd.DataFrame:
+        """``t_s, cell, x_from_m, x_to_m, density_veh_km, density_sd_veh_km,
+        true_density_veh_km, true_speed_mps`` (one row per analysis time and cell)."""
+        n = self.grid.n_cells
+        k = len(self.records)
+        edges = self.grid.edges_m
+        rho = np.array([r.rho for r in self.records]).reshape(k, n)
+        sd = np.array([r.rho_sd for r in self.records]).reshape(k, n)
+        true = np.full((k, n), np.nan) if true_density_vpm is None else true_density_vpm
+        speed = np.full((k, n), np.nan) if true_speed_mps is None else true_speed_mps
+        return pd.DataFrame(
+            {
+                "t_s": np.repeat(self.times_s, n),
+                "cell": np.tile(np.arange(n), k),
+                "x_from_m": np.tile(edges[:-1], k),
+                "x_to_m": np.tile(edges[1:], k),
+                "density_veh_km": si_to_veh_km(rho.ravel()),
+                "density_sd_veh_km": si_to_veh_km(sd.ravel()),
+                "true_density_veh_km": si_to_veh_km(np.asarray(true, dtype=float).ravel()),
+                "true_speed_mps": np.asarray(speed, dtype=float).ravel(),
+            }
+        )
+
+    def parameters_table(self) -> pd.DataFrame:
+        """``t_s, v_fr_mps, rho_cr_nor_veh_km, rho_cr_sag_veh_km`` and ``<each>_sd``."""
+        th = np.array([r.theta for r in self.records]).reshape(-1, 3)
+        sd = np.array([r.theta_sd for r in self.records]).reshape(-1, 3)
+        scale = np.array([1.0, 1000.0, 1000.0])  # m/s, veh/m → veh/km
+        data: dict[str, FloatArray] = {"t_s": self.times_s}
+        for j, name in enumerate(PARAMETERS):
+            data[name] = th[:, j] * scale[j]
+            data[f"{name}_sd"] = sd[:, j] * scale[j]
+        return pd.DataFrame(data)

@@ -1,0 +1,284 @@
+"""Where runs execute: one SUMO simulation per process, locally or as Ray tasks.
+
+Both backends run the same worker, :func:`run_one`, on the same :class:`Run` objects (a name and
+a resolved, validated :class:`~jadsumo.scenario.loading.Scenario`), so they give the same results.
+
+* ``local``: one fresh ``spawn`` process per run (libsumo is one simulation per process), at most
+  ``jobs`` at a time. A worker that dies (killed, out of memory) fails only its own run.
+* ``ray``: one Ray task per run with one CPU and ``max_calls=1`` (a fresh worker process per
+  run), on an existing cluster (``address``) or a local one started for the sweep.
+
+A run whose directory is already complete is skipped by the worker (resume); a run directory is
+complete or absent (:func:`jadsumo.rundir.atomic_dir`), so an interrupted sweep loses no
+completed run: Ctrl-C stops the workers, removes their unfinished temporary directories and
+raises :class:`KeyboardInterrupt` to the caller.
+"""
+
+from __future__ import annotations
+
+import math
+import multiprocessing as mp
+import os
+import shutil
+import signal
+import sys
+import time
+import traceback
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+from multiprocessing.connection import Connection, wait
+from pathlib import Path
+from typing import Any, Protocol
+
+from tqdm import tqdm
+
+from jadsumo.scenario.schema import Scenario
+
+BACKENDS = ("local", "ray")
+Result = dict[str, Any]
+
+
+@dataclass(frozen=True)
+class Run:
+    """One simulation to execute: its directory name under the sweep's folder and its scenario."""
+
+    name: str
+    scenario: Scenario
+
+
+Worker = Callable[[Run, str], Result]
+
+
+def run_one(run: Run, out_dir: str) -> Result:
+    """Worker: run ``run`` into ``out_dir/run.name`` unless it is complete already.
+
+    Errors come back as plain text (libsumo's exceptions do not pickle), never raised.
+    """
+    from jadsumo.experiments.run import run_scenario
+
+    out = Path(out_dir) / run.name
+    if (out / "metrics.json").is_file():
+        return {"case": run.name, "status": "skipped (complete)"}
+    t0 = time.perf_counter()
+    try:
+        run_scenario(run.scenario, out, progress=False)
+    except Exception as exc:  # reported, not raised: the other runs go on
+        return {
+            "case": run.name,
+            "status": "failed",
+            "error": f"{type(exc).__name__}: {exc}",
+            "traceback": traceback.format_exc(limit=5),
+        }
+    return {"case": run.name, "status": "done", "wall_s": round(time.perf_counter() - t0, 2)}
+
+
+def remove_unfinished(out_dir: Path, name: str) -> None:
+    """Remove what an interrupted or killed worker left of run ``name``: its temporary dirs."""
+    for tmp in out_dir.glob(f".{name}.tmp-*"):
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+class Progress:
+    """Runs done / total with an ETA: a tqdm bar on a terminal, one line per run otherwise."""
+
+    def __init__(self, total: int, enabled: bool) -> None:
+        self.total, self.done, self.enabled = total, 0, enabled
+        self.t0 = time.monotonic()
+        self.tty = enabled and sys.stderr.isatty()
+        self.bar = tqdm(total=total, unit="run", desc="runs", disable=not self.tty)
+
+    def eta_s(self) -> float:
+        """Seconds left at the pace so far (NaN before the first run finished)."""
+        if self.done == 0:
+            return math.nan
+        return (time.monotonic() - self.t0) / self.done * (self.total - self.done)
+
+    def update(self, result: Result) -> None:
+        self.done += 1
+        if self.tty:
+            self.bar.update(1)
+        elif self.enabled:
+            eta = self.eta_s()
+            left = "" if math.isnan(eta) else f", ETA {eta / 60:.1f} min"
+            error = f": {result['error']}" if "error" in result else ""
+            print(
+                f"[{self.done}/{self.total}] {result['case']} {result['status']}{error}{left}",
+                file=sys.stderr,
+                flush=True,
+            )
+
+    def close(self) -> None:
+        self.bar.close()
+
+
+class Executor(Protocol):
+    """Runs a list of :class:`Run` and returns one result dict per run, in any order."""
+
+    def map(self, runs: list[Run], out_dir: Path, progress: bool = True) -> list[Result]: ...
+
+
+# --------------------------------------------------------------------------- local
+
+
+def _child(conn: Connection, worker: Worker, run: Run, out_dir: str) -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides what Ctrl-C stops
+    try:
+        result = worker(run, out_dir)
+    except BaseException as exc:  # a worker that raises instead of reporting
+        result = {"case": run.name, "status": "failed", "error": f"{type(exc).__name__}: {exc}"}
+    conn.send(result)
+    conn.close()
+
+
+def _death(exitcode: int | None) -> str:
+    if exitcode is not None and exitcode < 0:
+        return f"worker process died: killed by {signal.Signals(-exitcode).name}"
+    return f"worker process died: exit status {exitcode}"
+
+
+@dataclass
+class LocalExecutor:
+    """One fresh ``spawn`` process per run, at most ``jobs`` at a time."""
+
+    jobs: int = 2
+    worker: Worker = run_one
+
+    def map(self, runs: list[Run], out_dir: Path, progress: bool = True) -> list[Result]:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        ctx = mp.get_context("spawn")
+        pending = list(reversed(runs))
+        running: dict[int, tuple[Any, Connection, Run]] = {}
+        results: list[Result] = []
+        bar = Progress(len(runs), progress)
+        try:
+            while pending or running:
+                while pending and len(running) < self.jobs:
+                    run = pending.pop()
+                    recv, send = ctx.Pipe(duplex=False)
+                    proc = ctx.Process(
+                        target=_child, args=(send, self.worker, run, str(out_dir)), daemon=True
+                    )
+                    proc.start()
+                    send.close()
+                    running[proc.sentinel] = (proc, recv, run)
+                for sentinel in wait(list(running)):
+                    assert isinstance(sentinel, int)
+                    proc, recv, run = running.pop(sentinel)
+                    result: Result | None = None
+                    if recv.poll():
+                        try:
+                            result = recv.recv()
+                        except EOFError:
+                            result = None
+                    proc.join()
+                    recv.close()
+                    if result is None:
+                        remove_unfinished(out_dir, run.name)
+                        died = _death(proc.exitcode)
+                        result = {"case": run.name, "status": "failed", "error": died}
+                    results.append(result)
+                    bar.update(result)
+        except BaseException:
+            for proc, _recv, _run in running.values():
+                proc.terminate()
+            for proc, recv, run in running.values():
+                proc.join(timeout=10)
+                if proc.is_alive():
+                    proc.kill()
+                    proc.join()
+                recv.close()
+                remove_unfinished(out_dir, run.name)
+            raise
+        finally:
+            bar.close()
+        return results
+
+
+# --------------------------------------------------------------------------- Ray
+
+
+def ray_available() -> bool:
+    try:
+        import ray  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+@dataclass
+class RayExecutor:
+    """One Ray task per run (one CPU, ``max_calls=1``), on ``address`` or a local cluster.
+
+    ``address=None`` starts a local cluster with ``jobs`` CPUs for the sweep and stops it
+    afterwards; otherwise the sweep connects to the existing cluster (``"auto"``,
+    ``"HOST:PORT"`` or ``"ray://HOST:10001"``), which must see the same ``out_dir`` (a shared
+    file system) and have jadsumo installed.
+    """
+
+    jobs: int = 2
+    address: str | None = None
+    worker: Worker = run_one
+
+    def map(self, runs: list[Run], out_dir: Path, progress: bool = True) -> list[Result]:
+        try:
+            import ray
+        except ImportError:  # pragma: no cover - depends on the install
+            raise RuntimeError("the Ray backend needs Ray: pip install 'jadsumo[ray]'") from None
+        out_dir.mkdir(parents=True, exist_ok=True)
+        # workers use this interpreter and the installed jadsumo (with its compiled numba
+        # cache), not a copy of the working directory that Ray would build under `uv run`
+        os.environ.setdefault("RAY_ENABLE_UV_RUN_RUNTIME_ENV", "0")
+        started = not ray.is_initialized()
+        if started:
+            kwargs: dict[str, Any] = {"log_to_driver": False, "include_dashboard": False}
+            if self.address is None:
+                kwargs["num_cpus"] = self.jobs
+            else:
+                kwargs["address"] = self.address
+            ray.init(**kwargs)
+        remote = ray.remote(num_cpus=1, max_calls=1, max_retries=0)(self.worker)
+        out = str(out_dir.resolve())
+        refs = {remote.remote(run, out): run for run in runs}
+        results: list[Result] = []
+        bar = Progress(len(runs), progress)
+        try:
+            waiting = list(refs)
+            while waiting:
+                ready, waiting = ray.wait(waiting, num_returns=1)
+                for ref in ready:
+                    run = refs[ref]
+                    try:
+                        result = ray.get(ref)
+                    except Exception as exc:  # the worker died (killed, out of memory)
+                        remove_unfinished(out_dir, run.name)
+                        died = f"worker process died: {type(exc).__name__}"
+                        result = {"case": run.name, "status": "failed", "error": died}
+                    results.append(result)
+                    bar.update(result)
+        except BaseException:
+            for ref in waiting:
+                ray.cancel(ref, force=True)
+            for ref in waiting:
+                remove_unfinished(out_dir, refs[ref].name)
+            raise
+        finally:
+            bar.close()
+            if started:
+                ray.shutdown()
+        return results
+
+
+def make_executor(
+    backend: str, jobs: int, address: str | None = None, worker: Worker = run_one
+) -> Executor:
+    """The executor for ``backend`` (``local`` or ``ray``)."""
+    if backend == "local":
+        return LocalExecutor(jobs, worker)
+    if backend == "ray":
+        return RayExecutor(jobs, address, worker)
+    raise ValueError(f"--backend {backend!r}: allowed: {', '.join(BACKENDS)}")
+
+
+def by_name(results: Iterable[Result]) -> list[Result]:
+    """Results sorted by run name (backends finish in any order)."""
+    return sorted(results, key=lambda r: str(r["case"]))

@@ -1,0 +1,211 @@
+"""Sweep grids: a grid file expanded into validated cases, their shared no-JAD
+twins, and the plan that runs them (:mod:`jadsumo.experiments.sweep` executes it).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import itertools
+import json
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from jadsumo.experiments.executors import Run
+from jadsumo.scenario.errors import ScenarioError
+from jadsumo.scenario.loading import load_scenario
+from jadsumo.scenario.schema import CTM, JAD, Detectors, Estimation, Scenario
+
+GRID_KEYS = ("base", "set", "grid", "cases", "name")
+
+
+class SweepError(ScenarioError):
+    """A bad grid or output folder (exit status 2, nothing written)."""
+
+
+@dataclass(frozen=True)
+class SweepCase:
+    """One case of a sweep: its name, resolved scenario and the grid values that made it."""
+
+    name: str
+    scenario: Scenario
+    values: tuple[tuple[str, Any], ...] = ()
+
+
+@dataclass(frozen=True)
+class Plan:
+    """What a sweep runs: the cases plus the twins they need, and which twin scores which case."""
+
+    cases: tuple[SweepCase, ...]
+    runs: tuple[Run, ...]
+    twin_of: dict[str, str]
+
+
+def _flatten(data: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    """``{"ctm": {"v_fr_mps": 1}}`` and ``{"ctm.v_fr_mps": 1}`` both become the dotted form."""
+    out: dict[str, Any] = {}
+    for key, value in data.items():
+        full = f"{prefix}{key}"
+        if isinstance(value, dict):
+            out.update(_flatten(value, f"{full}."))
+        else:
+            out[full] = value
+    return out
+
+
+def _toml_value(value: Any) -> str:
+    """A value as TOML text for a ``--set`` override."""
+    import tomli_w
+
+    return tomli_w.dumps({"v": value}).split("=", 1)[1].strip()
+
+
+def _override(key: str, value: Any) -> str:
+    return f"{key}={_toml_value(value)}"
+
+
+def _short(value: Any) -> str:
+    text = json.dumps(value) if not isinstance(value, str) else value
+    return "".join(c if c.isalnum() or c in ".-_" else "_" for c in text)
+
+
+def case_name(values: dict[str, Any]) -> str:
+    """A readable, file-system-safe run name from the grid values, e.g. ``v_fr_mps-24.0_seed-2``."""
+    shorts = [k.rsplit(".", 1)[-1] for k in values]
+    keys = shorts if len(set(shorts)) == len(shorts) else list(values)
+    name = "_".join(f"{k}-{_short(v)}" for k, v in zip(keys, values.values(), strict=True))
+    if len(name) > 120 or not name:
+        digest = hashlib.sha1(json.dumps(values, sort_keys=True).encode()).hexdigest()[:10]
+        name = f"case-{digest}"
+    return name
+
+
+def load_grid(path: Path) -> list[SweepCase]:
+    """Read and expand a grid file into validated cases (raises :class:`SweepError`)."""
+    where = str(path)
+    if not path.is_file():
+        raise SweepError(f"GRID {where!r}: no such file")
+    try:
+        data = tomllib.loads(path.read_text("utf-8"))
+    except (OSError, UnicodeDecodeError) as exc:
+        raise SweepError(f"GRID {where!r}: cannot read: {exc}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise SweepError(f"GRID {where!r}: malformed TOML: {exc}") from None
+    return expand_grid(data, path.parent, where)
+
+
+def expand_grid(data: dict[str, Any], root: Path, where: str = "GRID") -> list[SweepCase]:
+    """Expand the grid's data (see the module docstring) into validated cases."""
+    unknown = sorted(set(data) - set(GRID_KEYS))
+    if unknown:
+        raise SweepError(f"{where}: {unknown[0]}: unknown key; allowed: {', '.join(GRID_KEYS)}")
+    base = data.get("base", "default")
+    if not isinstance(base, str):
+        raise SweepError(f"{where}: base = {base!r}: must be a preset name or a scenario file")
+    if base.endswith(".toml") and not Path(base).is_absolute():
+        base = str(root / base)
+    common = data.get("set", [])
+    if not isinstance(common, list) or not all(isinstance(s, str) for s in common):
+        raise SweepError(f"{where}: set: must be a list of 'section.key=value' strings")
+    if ("grid" in data) == ("cases" in data):
+        raise SweepError(f"{where}: give exactly one of [grid] (cartesian) or [[cases]] (a list)")
+    combos: list[tuple[str | None, dict[str, Any]]] = []
+    if "grid" in data:
+        if not isinstance(data["grid"], dict) or not data["grid"]:
+            raise SweepError(f"{where}: [grid]: must be a table of field = [values, ...]")
+        grid = _flatten(data["grid"])
+        for key, values in grid.items():
+            if not isinstance(values, list) or not values:
+                raise SweepError(
+                    f"{where}: grid.{key} = {values!r}: must be a non-empty list of values"
+                )
+        for combo in itertools.product(*grid.values()):
+            combos.append((None, dict(zip(grid, combo, strict=True))))
+    else:
+        if not isinstance(data["cases"], list) or not data["cases"]:
+            raise SweepError(f"{where}: [[cases]]: must be a non-empty array of tables")
+        for i, entry in enumerate(data["cases"]):
+            if not isinstance(entry, dict):
+                raise SweepError(f"{where}: cases[{i}]: must be a table of field = value")
+            entry = dict(entry)
+            name = entry.pop("name", None)
+            if name is not None and (not isinstance(name, str) or not _safe_name(name)):
+                raise SweepError(
+                    f"{where}: cases[{i}].name = {name!r}: must be a non-empty name of "
+                    "letters, digits, '.', '-', '_'"
+                )
+            combos.append((name, _flatten(entry)))
+    cases: list[SweepCase] = []
+    for i, (name, values) in enumerate(combos):
+        label = name or (case_name(values) if values else f"case-{i:03d}")
+        overrides = [*common, *(_override(k, v) for k, v in values.items()), f"name='{label}'"]
+        try:
+            scenario = load_scenario(base, overrides)
+        except ScenarioError as exc:
+            raise SweepError(f"{where}: case {label!r}: {exc}") from None
+        cases.append(SweepCase(label, scenario, tuple(values.items())))
+    names = [c.name for c in cases]
+    dupes = sorted({n for n in names if names.count(n) > 1})
+    if dupes:
+        raise SweepError(f"{where}: case name {dupes[0]!r} appears more than once")
+    return cases
+
+
+def _safe_name(name: str) -> bool:
+    return bool(name) and not name.startswith(".") and all(c.isalnum() or c in ".-_" for c in name)
+
+
+def truth_key(s: Scenario) -> str:
+    """A digest of what the uncontrolled truth of ``s`` depends on.
+
+    The twin of a JAD run is the same scenario with the controller off. Its traffic does not
+    depend on the estimator, the CTM, the loops' noise and faults or the controller settings,
+    so those are reset to their defaults before hashing (the AbV and its departure stay).
+    """
+    data = _twin(s).to_dict()
+    data.pop("name")
+    return hashlib.sha1(json.dumps(data, sort_keys=True).encode()).hexdigest()[:10]
+
+
+def _twin(s: Scenario) -> Scenario:
+    """The no-JAD twin of ``s``, with the truth-neutral sections reset (see truth_key)."""
+    jad = dataclasses.replace(JAD(), abv=s.jad.abv, abv_depart_s=s.jad.abv_depart_s, enabled=False)
+    twin = dataclasses.replace(
+        s, ctm=CTM(), estimation=Estimation(), detectors=Detectors(), jad=jad, name=s.name
+    )
+    try:
+        return twin.replace({})  # validated: the defaults may not fit an unusual road
+    except ScenarioError:
+        return s.replace({"jad.enabled": False})
+
+
+def plan(cases: list[SweepCase]) -> Plan:
+    """The runs of a sweep: every case, plus one shared twin per distinct truth of JAD cases.
+
+    JAD cases are run without their own twin (``jad.twin = false``) and scored against the
+    shared one; a no-JAD case with the AbV on the road is used as the twin of its truth.
+    """
+    twins: dict[str, str] = {}
+    for c in cases:
+        if not c.scenario.jad.enabled and c.scenario.jad.abv:
+            twins.setdefault(truth_key(c.scenario), c.name)
+    runs = []
+    twin_of: dict[str, str] = {}
+    extra: dict[str, Run] = {}
+    for c in cases:
+        s = c.scenario
+        if s.jad.enabled:
+            key = truth_key(s)
+            if key not in twins:
+                name = f"twin-{key}"
+                twins[key] = name
+                extra[name] = Run(name, _twin(s).replace({"name": name}))
+            twin_of[c.name] = twins[key]
+            s = s.replace({"jad.twin": False})
+        runs.append(Run(c.name, s))
+    clash = {r.name for r in runs} & set(extra)
+    if clash:
+        raise SweepError(f"case name {sorted(clash)[0]!r} is reserved for a twin")
+    return Plan(tuple(cases), (*extra.values(), *runs), twin_of)

@@ -1,0 +1,110 @@
+"""What the commands write besides runs: a finished run's figures, and the paper set's summary,
+figures (Figs. 5, 6 and the sensitivity chart) and ``RESULTS.md``."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import pandas as pd
+
+from jadsumo.analysis.plots import (
+    benefits_chart,
+    density_comparison,
+    loop_speed_heatmap,
+    parameter_estimates,
+    sensitivity_chart,
+    time_space_diagram,
+)
+from jadsumo.experiments.executors import Result
+from jadsumo.experiments.grid import Plan, plan
+from jadsumo.experiments.paper import (
+    SENSITIVITY,
+    paper_cases,
+    paper_summary,
+    resolve,
+    results_markdown,
+    sensitivity_cases,
+)
+from jadsumo.experiments.robustness import robustness_cases, robustness_markdown, robustness_summary
+from jadsumo.experiments.sweep import summarise, write_summary
+from jadsumo.rundir import save_figure, write_atomic
+from jadsumo.scenario.loading import load_scenario
+from jadsumo.sim.network import loop_chainages
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
+
+def run_figures(run_dir: Path) -> dict[str, Figure]:
+    """The figures of a finished run (``jadsumo plot``), by file name: the time-space diagram
+    (with the predictions and the twin of a JAD run), the loop speeds and, when the run has
+    estimates, densities and parameters against the truth."""
+    scenario = load_scenario(run_dir / "scenario.toml")
+    traj = pd.read_parquet(run_dir / "trajectories.parquet")
+    det = pd.read_parquet(run_dir / "detectors.parquet")
+    pred_file = run_dir / "predictions.parquet"
+    pred = pd.read_parquet(pred_file) if pred_file.is_file() else None
+    twin_file = run_dir / "twin" / "trajectories.parquet"
+    twin = pd.read_parquet(twin_file) if twin_file.is_file() else None
+    figures = {
+        "time_space.png": time_space_diagram(
+            traj, scenario, loop_chainages(scenario), predictions=pred, twin_traj=twin
+        ),
+        "loop_speeds.png": loop_speed_heatmap(det, scenario),
+    }
+    if (run_dir / "estimates.parquet").is_file() and (run_dir / "parameters.parquet").is_file():
+        est = pd.read_parquet(run_dir / "estimates.parquet")
+        par = pd.read_parquet(run_dir / "parameters.parquet")
+        metrics_file = run_dir / "metrics.json"
+        truth = (
+            json.loads(metrics_file.read_text()).get("fd_true") if metrics_file.is_file() else None
+        )
+        figures["densities.png"] = density_comparison(est, scenario)
+        figures["parameters.png"] = parameter_estimates(par, scenario, truth)
+    return figures
+
+
+def paper_plan(sensitivity: str, robustness: bool, overrides: tuple[str, ...]) -> Plan:
+    """The paper set: its named cases, the sensitivity grid at ``sensitivity`` and (if
+    ``robustness``) the robustness set, every case validated (raises on bad overrides)."""
+    specs = paper_cases() + sensitivity_cases(sensitivity)
+    if robustness:
+        specs += robustness_cases()
+    return plan(resolve(specs, overrides))
+
+
+def write_paper_report(
+    out: Path, p: Plan, runs: list[Result], sensitivity: str, robustness: bool
+) -> Path:
+    """The paper set's summary tables, figures and ``RESULTS.md`` in ``out``; returns the
+    path of ``RESULTS.md``."""
+    summary = paper_summary(summarise(out, p, runs))
+    write_summary(out, summary, runs)
+    for case in summary["case"]:
+        run = out / case
+        if not case.startswith("paper-") or not (run / "metrics.json").is_file():
+            continue
+        s = load_scenario(run / "scenario.toml")
+        fig = time_space_diagram(
+            pd.read_parquet(run / "trajectories.parquet"), s, loop_chainages(s),
+            predictions=pd.read_parquet(run / "predictions.parquet"),
+            twin_traj=pd.read_parquet(out / p.twin_of[case] / "trajectories.parquet"),
+        )  # fmt: skip
+        save_figure(fig, out / f"fig5_{case}.png", 120)
+    named = summary[summary["case"].str.startswith("paper-")]
+    save_figure(benefits_chart(named), out / "fig6_benefits.png", 150)
+    if summary["case"].str.startswith("sens-").any():
+        levels = SENSITIVITY[sensitivity]["ctm.rho_cr_nor_veh_km"]
+        on_grid = summary[summary["rho_cr_nor_ini_veh_km"].isin(levels)]
+        save_figure(sensitivity_chart(on_grid), out / "fig_sensitivity.png", 130)
+    sections: tuple[str, ...] = ()
+    if robustness:
+        sections = (robustness_markdown(robustness_summary(summary)),)
+    text = results_markdown(summary, runs, sections)
+    write_atomic(out / "RESULTS.md", text.encode("utf-8"))
+    return out / "RESULTS.md"
+
+
+__all__ = ["paper_plan", "run_figures", "write_paper_report"]

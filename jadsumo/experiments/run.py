@@ -1,0 +1,192 @@
+"""One run: network, co-simulation, tables and metrics, into a run directory (all or nothing)."""
+
+from __future__ import annotations
+
+import json
+import time
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+from jadsumo import __version__
+from jadsumo.analysis.estimation_scores import estimation_products
+from jadsumo.analysis.outcome import jad_metrics
+from jadsumo.analysis.travel import insertion_delay, travel_metrics
+from jadsumo.control.controller import JADController
+from jadsumo.estimation.periodic import PeriodicEstimation
+from jadsumo.rundir import (
+    OutputRefused,
+    atomic_dir,
+    claim_output,
+    directory_kind,
+    write_json,
+    write_marker,
+    write_parquet,
+    write_toml,
+)
+from jadsumo.scenario.errors import ScenarioError
+from jadsumo.scenario.loading import first_difference, load_scenario
+from jadsumo.scenario.schema import Scenario
+from jadsumo.sim.clock import simulate
+from jadsumo.sim.network import build_network, demand_arrivals
+from jadsumo.sim.sumo import sumo_command
+
+
+def provenance(command: list[str], run_dir: Path) -> dict[str, Any]:
+    """Versions and the SUMO command (paths relative to the run directory)."""
+    rel = [c.replace(str(run_dir) + "/", "") for c in command]
+    rel[0] = Path(rel[0]).name
+    return {
+        "jadsumo_version": __version__,
+        "sumo_version": metadata.version("eclipse-sumo"),
+        "libsumo_version": metadata.version("libsumo"),
+        "sumo_command": rel,
+    }
+
+
+def kept_result(out: Path, kind: str, scenario: Scenario) -> dict[str, Any] | None:
+    """The metrics of a complete ``kind`` directory at ``out`` made from the same resolved
+    ``scenario`` (it is kept, not rewritten), or None if there is no such directory.
+
+    Raises :class:`OutputRefused` when ``out`` holds a complete one of a different scenario.
+    """
+    if directory_kind(out) != kind or not (out / "metrics.json").is_file():
+        return None
+    try:
+        old = load_scenario(out / "scenario.toml").to_dict()
+        metrics: dict[str, Any] = json.loads((out / "metrics.json").read_text("utf-8"))
+    except (ScenarioError, OSError, ValueError) as exc:
+        raise OutputRefused(
+            f"--out {str(out)!r}: holds a broken jadsumo {kind} ({exc}); pass --force to replace it"
+        ) from None
+    diff = first_difference(old, scenario.to_dict())
+    if diff is not None:
+        raise OutputRefused(
+            f"--out {str(out)!r}: holds a jadsumo {kind} of a different scenario ({diff}); "
+            "pass --force to replace it, or name another directory"
+        )
+    return metrics
+
+
+def run_scenario(
+    scenario: Scenario, out: Path, *, progress: bool = True, force: bool = False
+) -> dict[str, Any]:
+    """Run ``scenario`` into the run directory ``out``; returns the metrics.
+
+    A JAD run (``jad.enabled``) is paired with its no-JAD twin (``jad.twin``): the same scenario
+    with the controller off, run first into ``out/twin/``; its AbV gives the true absorbing end
+    time. The directory is written atomically: if anything fails, nothing is left behind.
+    ``out`` must be new, empty, or (with ``force``) a jadsumo run directory; anything else
+    raises :class:`OutputRefused` before anything runs.
+    """
+    with atomic_dir(out, "run", replace=force) as tmp:
+        twin_metrics = None
+        if scenario.jad.enabled and scenario.jad.twin:
+            twin = scenario.replace({"jad.enabled": False})
+            (tmp / "twin").mkdir()
+            twin_metrics = _execute(twin, tmp / "twin", progress)
+            write_marker(tmp / "twin", "run")
+        metrics = _execute(scenario, tmp, progress)
+        if twin_metrics is not None:
+            metrics.update(jad_metrics(scenario, tmp, tmp / "twin"))
+            write_json(metrics, tmp / "metrics.json")
+    return metrics
+
+
+def _execute(scenario: Scenario, tmp: Path, progress: bool) -> dict[str, Any]:
+    """One simulation with its estimator (and controller), all files written into ``tmp``."""
+    wall0 = time.perf_counter()
+    files = build_network(scenario, tmp / "net")
+    command = sumo_command(scenario, files.net, files.routes, files.loops)
+    estimation = PeriodicEstimation(scenario)
+    jad = JADController(scenario, estimation) if scenario.jad.enabled else None
+    rec, stats, timings = simulate(
+        scenario, files, command, progress=progress, estimation=estimation, jad=jad
+    )
+    travel = rec.travel_times()
+    traj = rec.trajectory_table()
+    det = rec.detector_table()
+    estimates, params, est_metrics = estimation_products(estimation, traj, det)
+    scheduled = pd.Series(
+        demand_arrivals(scenario), index=[f"v{k:05d}" for k in range(files.n_vehicles)]
+    )
+    write_parquet(traj, tmp / "trajectories.parquet")
+    write_parquet(det, tmp / "detectors.parquet")
+    write_parquet(estimates, tmp / "estimates.parquet")
+    write_parquet(params, tmp / "parameters.parquet")
+    write_parquet(travel, tmp / "travel_times.parquet")
+    if jad is not None:
+        write_parquet(jad.predictions_table(), tmp / "predictions.parquet")
+        write_parquet(jad.abv_table(), tmp / "abv.parquet")
+    doc = scenario.to_dict()
+    doc["provenance"] = provenance(command, tmp)
+    write_toml(doc, tmp / "scenario.toml")
+    n_loaded = files.n_vehicles + (1 if scenario.jad.abv else 0)
+    metrics: dict[str, Any] = {
+        **travel_metrics(scenario, travel, traj),
+        "n_vehicles": int(travel["arrive_s"].notna().sum()),  # that left the road
+        "n_inserted": len(travel),
+        "n_not_inserted": n_loaded - len(travel),
+        "max_insertion_delay_s": round(insertion_delay(travel, scheduled), 6),
+        "collisions": stats.collisions,
+        "sumo_collisions": stats.sumo_collisions,
+        "safety_clips": stats.safety_clips,
+        "vehicle_steps": stats.vehicle_steps,
+        "speed_commands": stats.speed_commands,
+        "max_sync_error_m": stats.max_sync_error_m,
+        "max_sync_error_mps": stats.max_sync_error_mps,
+        **est_metrics,
+        "jad_warnings": [] if jad is None else jad.warnings,
+        "timings_s": timings.as_dict(),
+        "wall_s": round(time.perf_counter() - wall0, 3),
+    }
+    write_json(metrics, tmp / "metrics.json")
+    return metrics
+
+
+def default_estimate_dir(run_dir: Path, method: str) -> Path:
+    return run_dir / f"estimate-{method}"
+
+
+def estimate_scenario(run_dir: Path, method: str, overrides: list[str]) -> Scenario:
+    """The scenario an estimate of ``run_dir`` with ``method`` and ``overrides`` is made from."""
+    return load_scenario(run_dir / "scenario.toml", [*overrides, f"estimation.method='{method}'"])
+
+
+def estimate_run(
+    run_dir: Path,
+    method: str,
+    overrides: list[str],
+    out: Path | None = None,
+    *,
+    force: bool = False,
+) -> tuple[Path, dict[str, Any]]:
+    """Re-run only the estimation over a finished run's recorded loop data.
+
+    The run's resolved scenario with ``estimation.method = method`` and the overrides; the
+    loop data are ``detectors.parquet`` exactly as fed during the run (noise included), so the
+    same settings reproduce the run's own estimates. Writes ``estimates.parquet``,
+    ``parameters.parquet``, ``scenario.toml`` and ``metrics.json`` into ``out`` (default
+    ``RUN_DIR/estimate-<method>``), atomically; an existing estimate is replaced only with
+    ``force`` (see :func:`kept_result` for keeping one of the same settings).
+    """
+    base = estimate_scenario(run_dir, method, overrides)
+    traj = pd.read_parquet(run_dir / "trajectories.parquet")
+    det = pd.read_parquet(run_dir / "detectors.parquet")
+    out = default_estimate_dir(run_dir, method) if out is None else out
+    claim_output(out, "estimate", replace=force)  # before the estimation runs
+    wall0 = time.perf_counter()
+    estimation = PeriodicEstimation(base)
+    estimation.feed(det)
+    estimates, params, metrics = estimation_products(estimation, traj, det)
+    metrics["wall_s"] = round(time.perf_counter() - wall0, 3)
+    with atomic_dir(out, "estimate", replace=force) as tmp:
+        write_parquet(estimates, tmp / "estimates.parquet")
+        write_parquet(params, tmp / "parameters.parquet")
+        doc = base.to_dict()
+        doc["provenance"] = {"jadsumo_version": __version__, "estimated_from": str(run_dir)}
+        write_toml(doc, tmp / "scenario.toml")
+        write_json(metrics, tmp / "metrics.json")
+    return out, metrics

@@ -1,0 +1,214 @@
+"""Sweeps: a grid of scenarios, their shared no-JAD twins, execution with resume, a summary.
+
+A grid file (TOML)::
+
+    base = "paper-proper-da"          # a preset or a scenario file (relative to this file)
+    set = ["duration_s=3600.0"]       # optional: overrides applied to every case
+    [grid]                            # the cartesian product of these lists ...
+    "ctm.v_fr_mps" = [24.0, 27.0, 30.0]
+    seed = [1, 2]
+    # ... or an explicit list of cases instead of [grid]:
+    # [[cases]]
+    # name = "ue"                     # optional
+    # "ctm.v_fr_mps" = 30.0
+
+Every case is resolved and validated before anything runs, so a bad grid writes nothing. A JAD
+case is scored against a no-JAD twin (same truth, the AbV driving by IDM+); cases whose truths
+are identical share one twin, run once: the truth does not depend on the estimator, the CTM, the
+loops' noise and faults or the controller's settings (``truth_key``). A case that is itself a
+no-JAD run of the same truth serves as the twin.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import socket
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+from jadsumo.experiments.executors import Executor, Result, Run, by_name
+from jadsumo.experiments.grid import Plan, SweepError
+from jadsumo.rundir import OutputRefused, claim_output, claim_sweep_dir, write_atomic
+from jadsumo.scenario.errors import ScenarioError
+from jadsumo.scenario.loading import first_difference, load_scenario
+
+#: the metrics.json keys copied into a sweep's summary (when the run has them)
+SUMMARY_METRICS = (
+    "att_s",
+    "afc_ml",
+    "n_vehicles",
+    "tts_veh_h",
+    "delay_veh_h",
+    "tts_total_veh_h",
+    "delay_total_veh_h",
+    "abv_travel_time_s",
+    "abv_stops",
+    "abv_fuel_ml",
+    "density_rmse_veh_km",
+    "density_rmse_congested_veh_km",
+    "v_fr_final_mps",
+    "rho_cr_nor_final_veh_km",
+    "rho_cr_sag_final_veh_km",
+    "wall_s",
+)
+#: what jad_metrics adds for a JAD case, scored against its twin
+JAD_METRICS = (
+    "outcome",
+    "arrival_error_s",
+    "t_ep_true_s",
+    "t_ep_final_s",
+    "abv_min_speed_mps",
+    "plan_error_s",
+    "abv_held_up_s",
+    "delta_att_s",
+    "delta_afc_ml",
+    "delta_att_vehicles",
+    "delta_tts_veh_h",
+    "delta_delay_total_veh_h",
+    "abv_travel_time_nj_s",
+    "abv_stops_nj",
+)
+
+
+# --------------------------------------------------------------------------- the grid file
+
+
+# --------------------------------------------------------------------------- twins
+
+
+# --------------------------------------------------------------------------- running
+
+
+def check_out_dir(out_dir: Path, runs: tuple[Run, ...]) -> None:
+    """Refuse a folder that is not a sweep directory (the user's own files, a run), and one
+    whose complete runs were made from other scenarios. Raises before anything is written."""
+    try:
+        claim_output(out_dir, "sweep", replace=True)
+    except OutputRefused as exc:
+        raise SweepError(str(exc)) from None
+    for run in runs:
+        done = out_dir / run.name
+        if not (done / "metrics.json").is_file():
+            continue
+        try:
+            old = load_scenario(done / "scenario.toml").to_dict()
+        except ScenarioError as exc:
+            raise SweepError(f"--out {str(out_dir)!r}: run {run.name!r}: {exc}") from None
+        new = run.scenario.to_dict()
+        diff = first_difference(old, new)
+        if diff is not None:
+            raise SweepError(
+                f"--out {str(out_dir)!r}: run {run.name!r} exists with a different scenario "
+                f"({diff}); use another --out or remove that run directory"
+            )
+
+
+LOCK_NAME = ".sweep.lock"
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # alive, another user's
+        return True
+    return True
+
+
+@contextmanager
+def sweep_lock(out_dir: Path) -> Iterator[None]:
+    """One sweep at a time per folder: ``out_dir/.sweep.lock`` holds the host and pid.
+
+    A lock left by a process that no longer runs on this host is taken over; a live one (or one
+    from another host, whose process cannot be checked) is refused with :class:`SweepError`.
+    """
+    lock = out_dir / LOCK_NAME
+    me = f"{socket.gethostname()} {os.getpid()}"
+    for _ in range(2):
+        try:
+            fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+        except FileExistsError:
+            try:
+                host, pid = lock.read_text("utf-8").split()
+            except (OSError, ValueError):
+                host, pid = "?", "-1"
+            stale = host == socket.gethostname() and not _pid_alive(int(pid))
+            if not stale:
+                raise SweepError(
+                    f"--out {str(out_dir)!r}: another sweep is writing into it (pid {pid} on "
+                    f"{host}); wait for it, or remove {LOCK_NAME} there if that process is gone"
+                ) from None
+            lock.unlink(missing_ok=True)
+            continue
+        with os.fdopen(fd, "w") as f:
+            f.write(me + "\n")
+        break
+    try:
+        yield
+    finally:
+        lock.unlink(missing_ok=True)
+
+
+def execute(p: Plan, out_dir: Path, executor: Executor, progress: bool = True) -> list[Result]:
+    """Run what is not complete yet; complete runs are reported as skipped, not run.
+
+    Holds :func:`sweep_lock` on ``out_dir`` while it runs, so two sweeps cannot write into
+    the same folder at once.
+    """
+    check_out_dir(out_dir, p.runs)
+    todo = [r for r in p.runs if not (out_dir / r.name / "metrics.json").is_file()]
+    skipped = [{"case": r.name, "status": "skipped (complete)"} for r in p.runs if r not in todo]
+    results: list[Result] = []
+    if todo:
+        claim_sweep_dir(out_dir)
+        with sweep_lock(out_dir):
+            results = executor.map(todo, out_dir, progress)
+    return by_name([*skipped, *results])
+
+
+def summarise(out_dir: Path, p: Plan, results: list[Result] | None = None) -> pd.DataFrame:
+    """One row per case: its grid values, status, metrics and (JAD cases) the scored outcome."""
+    from jadsumo.analysis.outcome import jad_metrics
+
+    status = {r["case"]: r for r in results or []}
+    rows = []
+    for c in p.cases:
+        run = out_dir / c.name
+        row: dict[str, Any] = {"case": c.name, **dict(c.values)}
+        row["jad"] = c.scenario.jad.enabled
+        row["da"] = c.scenario.estimation.method == "ekf"
+        row["twin"] = p.twin_of.get(c.name)
+        row["v_fr_ini_mps"] = c.scenario.ctm.v_fr_mps
+        row["rho_cr_nor_ini_veh_km"] = c.scenario.ctm.rho_cr_nor_veh_km
+        row["rho_cr_sag_ini_veh_km"] = c.scenario.ctm.rho_cr_sag_veh_km
+        r = status.get(c.name, {})
+        complete = (run / "metrics.json").is_file()
+        row["status"] = "complete" if complete else r.get("status", "missing")
+        row["error"] = r.get("error")
+        if complete:
+            m = json.loads((run / "metrics.json").read_text())
+            row.update({k: m.get(k) for k in SUMMARY_METRICS})
+            twin = p.twin_of.get(c.name)
+            if twin is not None and (out_dir / twin / "metrics.json").is_file():
+                j = jad_metrics(c.scenario, run, out_dir / twin)
+                row.update({k: j.get(k) for k in JAD_METRICS})
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def write_summary(out_dir: Path, summary: pd.DataFrame, results: list[Result]) -> None:
+    """``summary.csv``, ``summary.parquet`` and ``runs.json`` (each run's status and error)."""
+    import io
+
+    write_atomic(out_dir / "summary.csv", summary.to_csv(index=False).encode())
+    buf = io.BytesIO()
+    summary.to_parquet(buf, index=False)
+    write_atomic(out_dir / "summary.parquet", buf.getvalue())
+    slim = [{k: v for k, v in r.items() if k != "traceback"} for r in results]
+    write_atomic(out_dir / "runs.json", (json.dumps(slim, indent=2) + "\n").encode())

@@ -1,0 +1,138 @@
+"""Loading a scenario: presets, ``base =`` layering and ``--set`` overrides, into a validated
+:class:`~jadsumo.scenario.schema.Scenario`.
+
+A scenario is resolved in layers, each overriding the one before::
+
+    dataclass defaults  <  preset (package data)  <  the user's file  <  --set section.key=value
+
+A file (or preset) gives only what differs; it may name another preset to start from with a
+top-level ``base = "<preset>"``. Every problem is reported as a
+:class:`~jadsumo.scenario.errors.ScenarioError` whose message names the field, the value and what
+is allowed; the command line turns it into exit status 2. The schema and the typed build are
+:mod:`jadsumo.scenario.schema`, the range and cross-field checks
+:mod:`jadsumo.scenario.validation`.
+"""
+
+from __future__ import annotations
+
+import tomllib
+import typing
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from jadsumo.scenario.errors import ScenarioError
+from jadsumo.scenario.schema import Scenario, build_scenario, set_dotted
+
+__all__ = ["first_difference", "list_presets", "load_scenario", "parse_override"]
+
+
+IGNORED_SECTIONS = ("provenance",)  # written into run directories; ignored when read back
+
+
+# --------------------------------------------------------------------------- loading
+
+
+def list_presets() -> list[str]:
+    """Names of the presets shipped with the package."""
+    files = resources.files("jadsumo.scenario.presets").iterdir()
+    return sorted(p.name.removesuffix(".toml") for p in files if p.name.endswith(".toml"))
+
+
+def _read_toml(text: str, origin: str) -> dict[str, Any]:
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{origin}: malformed TOML: {exc}") from None
+
+
+def _preset_data(name: str, seen: tuple[str, ...] = ()) -> dict[str, Any]:
+    if name in seen:
+        raise ScenarioError(f"base: preset {name!r} includes itself ({' -> '.join(seen)})")
+    if name not in list_presets():
+        raise ScenarioError(
+            f"preset: unknown preset {name!r}; allowed: {', '.join(list_presets())}"
+        )
+    text = resources.files("jadsumo.scenario.presets").joinpath(f"{name}.toml").read_text("utf-8")
+    return _resolve_base(_read_toml(text, f"preset {name}"), (*seen, name))
+
+
+def _resolve_base(data: dict[str, Any], seen: tuple[str, ...] = ()) -> dict[str, Any]:
+    base = data.pop("base", None)
+    if base is None:
+        return data
+    if not isinstance(base, str):
+        raise ScenarioError(f"base: must be a preset name (string), got {base!r}")
+    merged = _preset_data(base, seen)
+    _merge(merged, data)
+    return merged
+
+
+def _merge(into: dict[str, Any], new: dict[str, Any]) -> None:
+    for key, value in new.items():
+        if isinstance(value, dict) and isinstance(into.get(key), dict):
+            _merge(into[key], value)
+        else:
+            into[key] = value
+
+
+def parse_override(text: str) -> tuple[str, Any]:
+    """Parse ``section.key=value`` (value in TOML syntax; bare words are strings)."""
+    if "=" not in text:
+        raise ScenarioError(f"--set {text!r}: expected section.key=value")
+    key, raw = (s.strip() for s in text.split("=", 1))
+    try:
+        value = tomllib.loads(f"v = {raw}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw
+    return key, value
+
+
+def load_scenario(
+    source: str | Path | None = None, overrides: typing.Iterable[str] = ()
+) -> Scenario:
+    """Load a scenario from a preset name or a TOML file, then apply ``--set`` overrides.
+
+    Args:
+        source: a preset name (see :func:`list_presets`), a path to a TOML file, or None for
+            the ``default`` preset.
+        overrides: strings ``section.key=value``.
+
+    Raises:
+        ScenarioError: anything wrong with the input, with a message naming the field.
+    """
+    if source is None:
+        source = "default"
+    path = Path(source)
+    if str(source).endswith(".toml") or path.exists():
+        if not path.is_file():
+            raise ScenarioError(f"scenario: file {str(path)!r} does not exist")
+        try:
+            text = path.read_text("utf-8")
+        except (OSError, UnicodeDecodeError) as exc:
+            raise ScenarioError(f"scenario: cannot read {str(path)!r}: {exc}") from None
+        data = _resolve_base(_read_toml(text, str(path)))
+    else:
+        data = _preset_data(str(source))
+    for section in IGNORED_SECTIONS:
+        data.pop(section, None)
+    for item in overrides:
+        key, value = parse_override(item)
+        set_dotted(data, key, value)
+    return build_scenario(data)
+
+
+# --------------------------------------------------------------------------- typed build
+
+
+def first_difference(a: dict[str, Any], b: dict[str, Any], prefix: str = "") -> str | None:
+    """The first field (dotted, sorted order) where two scenario dicts differ, as a phrase."""
+    for key in sorted(set(a) | set(b)):
+        va, vb = a.get(key), b.get(key)
+        if isinstance(va, dict) and isinstance(vb, dict):
+            d = first_difference(va, vb, f"{prefix}{key}.")
+            if d is not None:
+                return d
+        elif va != vb:
+            return f"{prefix}{key}: {va!r} there, {vb!r} here"
+    return None

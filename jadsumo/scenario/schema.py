@@ -1,0 +1,311 @@
+"""The scenario schema: the TOML contract of DESIGN.md as frozen dataclasses, with defaults,
+and the typed build of a :class:`Scenario` from a plain dict.
+
+One dataclass per TOML section (:data:`SECTIONS`) plus the top-level fields (:data:`TOP_LEVEL`),
+gathered in :class:`Scenario`; the defaults are the paper's set-up. :func:`build_scenario`
+coerces a TOML dict to the field types and validates the result
+(:func:`jadsumo.scenario.validation.validate`); every problem is a
+:class:`~jadsumo.scenario.errors.ScenarioError`. Reading a scenario (presets, ``base =``
+layering, ``--set`` overrides) is :mod:`jadsumo.scenario.loading`.
+
+Edge units (veh/km, veh/h, percent) live only in field names that say so; the helpers in
+:mod:`jadsumo.units` convert.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import typing
+from dataclasses import dataclass, field
+from typing import Any, Literal, get_args, get_origin
+
+from jadsumo.scenario.errors import ScenarioError
+from jadsumo.scenario.validation import validate
+
+__all__ = [
+    "CTM",
+    "JAD",
+    "SECTIONS",
+    "TOP_LEVEL",
+    "Demand",
+    "Detectors",
+    "Driver",
+    "Estimation",
+    "Output",
+    "Road",
+    "Scenario",
+]
+
+
+@dataclass(frozen=True)
+class Road:
+    """The corridor geometry (paper eq. 1). Positions are horizontal chainage [m]."""
+
+    length_m: float = 10000.0
+    sag_begin_m: float = 8600.0
+    sag_end_m: float = 8900.0
+    grade_down: float = -0.005
+    grade_up: float = 0.03
+
+
+@dataclass(frozen=True)
+class Demand:
+    """Piecewise-linear mean inflow at the entrance; arrivals are random (seeded) or even."""
+
+    time_s: tuple[float, ...] = (0.0, 600.0, 1200.0, 3000.0, 3600.0, 7200.0)
+    flow_veh_h: tuple[float, ...] = (1200.0, 1200.0, 2000.0, 2000.0, 1100.0, 1100.0)
+    arrivals: Literal["poisson", "uniform"] = "poisson"
+
+
+@dataclass(frozen=True)
+class Driver:
+    """Truth car-following: IDM+ with gradient and gradient compensation (paper eqs. 2-6)."""
+
+    v_des_mps: float = 27.0
+    alpha_mps2: float = 1.25
+    beta_mps2: float = 2.09
+    delta: float = 4.0
+    s0_m: float = 3.0
+    T_s: float = 1.2
+    length_m: float = 4.0
+    theta_mps2: float = 9.81
+    lambda_per_s: float = 2e-4
+    step_s: float = 0.1
+    model: Literal["idm+", "idm"] = "idm+"
+    # traffic characteristics that change mid-run (e.g. rain): from each time change_at_s[i]
+    # on, every driver (the AbV too, whenever it drives by IDM+) uses the desired time headway
+    # T_after_s[i] and the desired speed v_des_after_mps[i]; the other parameters stay. The
+    # three lists run in parallel (piecewise constant, like [demand]); empty = no change.
+    change_at_s: tuple[float, ...] = ()
+    T_after_s: tuple[float, ...] = ()
+    v_des_after_mps: tuple[float, ...] = ()
+
+
+@dataclass(frozen=True)
+class Detectors:
+    """Induction loops (E1) every ``spacing_m``, aggregated every ``period_s``."""
+
+    spacing_m: float = 500.0
+    period_s: float = 60.0
+    flow_noise_sd_veh_h: float = 0.0
+    occupancy_noise_sd_pct: float = 0.0
+    end_offset_m: float = 10.0
+    # a loop fault (seeded noise above is separate): the loops at ``fault_loops_m`` (nominal
+    # chainages) return nothing ("dropout", NaN fed: left out by the estimator), NaN values
+    # ("nan"), or repeat their last good values ("stuck") in the periods ending in
+    # (fault_from_s, fault_until_s]; detectors.parquet marks them in its `fault` column
+    fault: Literal["none", "dropout", "nan", "stuck"] = "none"
+    fault_loops_m: tuple[float, ...] = ()
+    fault_from_s: float = 0.0
+    fault_until_s: float = 0.0
+
+
+@dataclass(frozen=True)
+class CTM:
+    """The estimator's sag CTM; ``v_fr_mps`` and the critical densities are the initial values."""
+
+    cell_m: float = 100.0
+    step_s: float = 3.0
+    rho_jam_veh_km: float = 142.9
+    sag_cells_from_m: float = 8600.0
+    v_fr_mps: float = 27.0
+    rho_cr_nor_veh_km: float = 23.0
+    rho_cr_sag_veh_km: float = 18.0
+
+
+@dataclass(frozen=True)
+class Estimation:
+    """EKF settings (noise levels are proposed defaults, see reference/models.md §4)."""
+
+    method: Literal["ekf", "open-loop"] = "ekf"
+    flow_sd_veh_h: float = 150.0
+    occupancy_sd_pct: float = 1.0
+    density_process_sd_veh_km: float = 2.0
+    v_fr_walk_sd_mps: float = 0.1
+    rho_cr_walk_sd_veh_km: float = 0.1
+    density_init_sd_veh_km: float = 5.0
+    v_fr_init_sd_mps: float = 1.5
+    rho_cr_init_sd_veh_km: float = 2.5
+    v_fr_min_mps: float = 15.0
+    v_fr_max_mps: float = 33.3
+    rho_cr_min_veh_km: float = 10.0
+    rho_cr_max_veh_km: float = 40.0
+
+
+@dataclass(frozen=True)
+class JAD:
+    """Jam-absorption driving (paper eqs. 13-21).
+
+    ``abv`` puts the absorbing vehicle on the road (departing at ``abv_depart_s``, driving by
+    IDM+ unless ``enabled``); ``enabled`` lets the controller drive it. A JAD run is paired with
+    its no-JAD twin (same scenario with ``enabled = false``) for the true absorbing end time.
+    """
+
+    enabled: bool = False
+    abv: bool = False
+    abv_depart_s: float = 2400.0
+    p_jst_m: float = 0.0
+    p_jen_m: float = 8900.0
+    p_ep_m: float = 9200.0
+    a_si_min_mps2: float = -1.0
+    a_si_max_mps2: float = 1.0
+    v_si_min_mps: float = 5.0
+    control_step_s: float = 0.1
+    horizon_s: float = 1800.0  # how far ahead the CTM is run for the shadow trajectory
+    twin: bool = True  # also run the no-JAD twin (for t_ep_true, outcome, delta_att)
+
+
+@dataclass(frozen=True)
+class Output:
+    """What the recorder keeps, and the window of the travel metrics."""
+
+    trajectory_period_s: float = 1.0
+    # insertion-time window [t0, t1) [s] of the vehicles ATT, AFC, TTS and delay are taken
+    # over (jadsumo.analysis.travel); [] = automatic: from 0 to the last insertion that left the
+    # road
+    att_window_s: tuple[float, ...] = ()
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A complete, validated scenario. Build it with
+    :func:`~jadsumo.scenario.loading.load_scenario`."""
+
+    name: str = "default"
+    seed: int = 1
+    duration_s: float = 7200.0
+    road: Road = field(default_factory=Road)
+    demand: Demand = field(default_factory=Demand)
+    driver: Driver = field(default_factory=Driver)
+    detectors: Detectors = field(default_factory=Detectors)
+    ctm: CTM = field(default_factory=CTM)
+    estimation: Estimation = field(default_factory=Estimation)
+    jad: JAD = field(default_factory=JAD)
+    output: Output = field(default_factory=Output)
+
+    def to_dict(self) -> dict[str, Any]:
+        """The scenario as a plain TOML-ready dict (tuples become lists)."""
+
+        def conv(obj: Any) -> Any:
+            if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+                return {f.name: conv(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+            if isinstance(obj, tuple):
+                return [conv(x) for x in obj]
+            return obj
+
+        out: dict[str, Any] = conv(self)
+        return out
+
+    def replace(self, overrides: dict[str, Any]) -> Scenario:
+        """A new validated scenario with ``{"section.key": value}`` overrides applied."""
+        data = self.to_dict()
+        for key, value in overrides.items():
+            set_dotted(data, key, value)
+        return build_scenario(data)
+
+    @property
+    def loop_positions_m(self) -> tuple[float, ...]:
+        """Nominal loop chainages [m]: every ``spacing_m`` from the entrance to the exit."""
+        n = round(self.road.length_m / self.detectors.spacing_m)
+        return tuple(k * self.detectors.spacing_m for k in range(n + 1))
+
+
+SECTIONS: dict[str, type] = {
+    "road": Road,
+    "demand": Demand,
+    "driver": Driver,
+    "detectors": Detectors,
+    "ctm": CTM,
+    "estimation": Estimation,
+    "jad": JAD,
+    "output": Output,
+}
+TOP_LEVEL = ("name", "seed", "duration_s")
+
+
+def set_dotted(data: dict[str, Any], key: str, value: Any) -> None:
+    parts = key.split(".")
+    if len(parts) == 1:
+        if parts[0] not in TOP_LEVEL:
+            raise ScenarioError(
+                f"{key}: unknown field; top-level fields are {', '.join(TOP_LEVEL)}, "
+                f"sections are {', '.join(SECTIONS)}"
+            )
+        data[parts[0]] = value
+        return
+    if len(parts) != 2 or parts[0] not in SECTIONS:
+        raise ScenarioError(f"{key}: unknown field; sections are {', '.join(SECTIONS)}")
+    section, name = parts
+    allowed = [f.name for f in dataclasses.fields(SECTIONS[section])]
+    if name not in allowed:
+        raise ScenarioError(f"{key}: unknown field; allowed in [{section}]: {', '.join(allowed)}")
+    data.setdefault(section, {})[name] = value
+
+
+def _coerce(path: str, value: Any, tp: Any) -> Any:
+    origin = get_origin(tp)
+    if origin is Literal:
+        allowed = get_args(tp)
+        if value not in allowed:
+            choices = ", ".join(repr(a) for a in allowed)
+            raise ScenarioError(f"{path}: {value!r} is not allowed; choose one of {choices}")
+        return value
+    if origin is tuple:
+        (inner, _) = get_args(tp)
+        if not isinstance(value, list | tuple):
+            raise ScenarioError(f"{path}: expected a list of numbers, got {value!r}")
+        return tuple(_coerce(f"{path}[{i}]", v, inner) for i, v in enumerate(value))
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ScenarioError(f"{path}: expected true or false, got {value!r}")
+        return value
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ScenarioError(f"{path}: expected an integer, got {value!r}")
+        return value
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ScenarioError(f"{path}: expected a number, got {value!r}")
+        if not math.isfinite(value):
+            raise ScenarioError(f"{path}: expected a finite number, got {value!r}")
+        return float(value)
+    if tp is str:
+        if not isinstance(value, str):
+            raise ScenarioError(f"{path}: expected a string, got {value!r}")
+        return value
+    raise TypeError(f"unsupported field type {tp!r} at {path}")  # pragma: no cover
+
+
+def _build_section(name: str, cls: type, data: Any) -> Any:
+    if not isinstance(data, dict):
+        raise ScenarioError(f"[{name}]: expected a table, got {data!r}")
+    hints = typing.get_type_hints(cls)
+    allowed = [f.name for f in dataclasses.fields(cls)]
+    unknown = sorted(set(data) - set(allowed))
+    if unknown:
+        raise ScenarioError(
+            f"{name}.{unknown[0]}: unknown field; allowed in [{name}]: {', '.join(allowed)}"
+        )
+    kwargs = {k: _coerce(f"{name}.{k}", v, hints[k]) for k, v in data.items()}
+    return cls(**kwargs)
+
+
+def build_scenario(data: dict[str, Any]) -> Scenario:
+    unknown = sorted(set(data) - set(TOP_LEVEL) - set(SECTIONS))
+    if unknown:
+        raise ScenarioError(
+            f"{unknown[0]}: unknown field; top-level fields are {', '.join(TOP_LEVEL)}, "
+            f"sections are {', '.join(SECTIONS)}"
+        )
+    hints = typing.get_type_hints(Scenario)
+    kwargs: dict[str, Any] = {}
+    for key in TOP_LEVEL:
+        if key in data:
+            kwargs[key] = _coerce(key, data[key], hints[key])
+    for name, cls in SECTIONS.items():
+        if name in data:
+            kwargs[name] = _build_section(name, cls, data[name])
+    scenario = Scenario(**kwargs)
+    validate(scenario)
+    return scenario

@@ -1,0 +1,283 @@
+"""Validation of a built scenario: every field's range and the cross-field rules.
+
+:func:`validate` raises a :class:`~jadsumo.scenario.loading.ScenarioError` on the first problem, its
+message naming the field, the value and what is allowed (``"<field> = <value>: <allowed>"``).
+The cross-field rules tie the grids together: the run, the loops' period, the CTM step, the
+control step and the trajectory period are whole multiples of the truth step ``driver.step_s``
+(:func:`is_multiple`); loops sit on CTM cell boundaries; the EKF's free-flow speed bounds keep
+the CFL condition ``v_fr·ctm.step_s <= ctm.cell_m``. :func:`jadsumo.scenario.loading.load_scenario`
+calls
+it on every scenario it builds.
+
+Units are those of the field names (SI unless a name says veh/km, veh/h or percent).
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import typing
+from typing import TYPE_CHECKING, Any
+
+from jadsumo.scenario.errors import ScenarioError
+
+if TYPE_CHECKING:
+    from jadsumo.scenario.schema import Scenario
+
+__all__ = ["is_multiple", "validate"]
+
+
+_NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
+
+
+def _fail(path: str, value: Any, allowed: str) -> typing.NoReturn:
+    raise ScenarioError(f"{path} = {value!r}: {allowed}")
+
+
+def _positive(path: str, value: float, upper: float = math.inf) -> None:
+    if not 0.0 < value <= upper:
+        rng = "must be > 0" if math.isinf(upper) else f"must be in (0, {upper:g}]"
+        _fail(path, value, rng)
+
+
+def _nonneg(path: str, value: float, upper: float = math.inf) -> None:
+    if not 0.0 <= value <= upper:
+        rng = "must be >= 0" if math.isinf(upper) else f"must be in [0, {upper:g}]"
+        _fail(path, value, rng)
+
+
+def is_multiple(value: float, step: float, rel: float = 1e-9) -> bool:
+    """True if ``value`` is a positive integer multiple of ``step`` (to round-off)."""
+    k = round(value / step)
+    return k >= 1 and abs(value - k * step) <= rel * max(abs(value), step)
+
+
+def _multiple(path: str, value: float, step_path: str, step: float) -> None:
+    if not is_multiple(value, step):
+        _fail(path, value, f"must be a positive integer multiple of {step_path} = {step:g}")
+
+
+def _validate_driver_changes(s: Scenario) -> None:
+    """``driver.change_at_s`` / ``T_after_s`` / ``v_des_after_mps``: parallel lists, change
+    times strictly increasing inside the run on the truth step, values in the ranges of
+    ``driver.T_s`` and ``driver.v_des_mps``."""
+    dr = s.driver
+    n = len(dr.change_at_s)
+    for name in ("T_after_s", "v_des_after_mps"):
+        values = getattr(dr, name)
+        if len(values) != n:
+            _fail(
+                f"driver.{name}",
+                list(values),
+                f"must have as many values as driver.change_at_s ({n}), has {len(values)}",
+            )
+    for i, t in enumerate(dr.change_at_s):
+        path = f"driver.change_at_s[{i}]"
+        if not 0.0 < t < s.duration_s:
+            _fail(path, t, f"must lie inside the run (0, duration_s = {s.duration_s:g})")
+        _multiple(path, t, "driver.step_s", dr.step_s)
+        if i and not t > dr.change_at_s[i - 1]:
+            _fail(path, t, "change times must be strictly increasing")
+        _positive(f"driver.T_after_s[{i}]", dr.T_after_s[i], 10.0)
+        v = dr.v_des_after_mps[i]
+        if not s.jad.v_si_min_mps <= v <= 40.0:
+            _fail(
+                f"driver.v_des_after_mps[{i}]",
+                v,
+                f"must be in [jad.v_si_min_mps = {s.jad.v_si_min_mps:g}, 40]",
+            )
+
+
+def validate(s: Scenario) -> None:
+    """Check every field and the cross-field rules; raise :class:`ScenarioError` on the first."""
+    if not _NAME_RE.match(s.name):
+        _fail("name", s.name, "must be a non-empty file name of letters, digits, '.', '_', '-'")
+    if not 0 <= s.seed < 2**31:
+        _fail("seed", s.seed, "must be in [0, 2147483647]")
+    _positive("duration_s", s.duration_s, 86400.0)
+
+    r = s.road
+    _positive("road.length_m", r.length_m, 100_000.0)
+    if not 0.0 < r.sag_begin_m < r.length_m:
+        _fail("road.sag_begin_m", r.sag_begin_m, f"must lie inside the road (0, {r.length_m:g})")
+    if not r.sag_begin_m < r.sag_end_m < r.length_m:
+        _fail(
+            "road.sag_end_m",
+            r.sag_end_m,
+            f"must lie in (road.sag_begin_m = {r.sag_begin_m:g}, road.length_m = {r.length_m:g})",
+        )
+    for name in ("grade_down", "grade_up"):
+        g = getattr(r, name)
+        if not -0.1 <= g <= 0.1:
+            _fail(f"road.{name}", g, "must be a fraction in [-0.1, 0.1] (0.03 means +3 %)")
+
+    d = s.demand
+    if len(d.time_s) != len(d.flow_veh_h):
+        _fail(
+            "demand.flow_veh_h",
+            list(d.flow_veh_h),
+            f"must have as many values as demand.time_s ({len(d.time_s)}), has {len(d.flow_veh_h)}",
+        )
+    if len(d.time_s) == 0:
+        _fail("demand.time_s", [], "must have at least one value")
+    if d.time_s[0] != 0.0:
+        _fail("demand.time_s", list(d.time_s), "must start at 0.0")
+    for i in range(1, len(d.time_s)):
+        if not d.time_s[i] > d.time_s[i - 1]:
+            _fail(f"demand.time_s[{i}]", d.time_s[i], "times must be strictly increasing")
+    for i, q in enumerate(d.flow_veh_h):
+        _nonneg(f"demand.flow_veh_h[{i}]", q, 3600.0)
+
+    dr = s.driver
+    _positive("driver.v_des_mps", dr.v_des_mps, 40.0)
+    _positive("driver.alpha_mps2", dr.alpha_mps2, 10.0)
+    _positive("driver.beta_mps2", dr.beta_mps2, 10.0)
+    _positive("driver.delta", dr.delta, 20.0)
+    _nonneg("driver.s0_m", dr.s0_m, 20.0)
+    _positive("driver.T_s", dr.T_s, 10.0)
+    _positive("driver.length_m", dr.length_m, 30.0)
+    _nonneg("driver.theta_mps2", dr.theta_mps2, 20.0)
+    _nonneg("driver.lambda_per_s", dr.lambda_per_s, 1.0)
+    _positive("driver.step_s", dr.step_s, 1.0)
+    dt = dr.step_s
+    _multiple("duration_s", s.duration_s, "driver.step_s", dt)
+    _validate_driver_changes(s)
+
+    det = s.detectors
+    _positive("detectors.spacing_m", det.spacing_m, r.length_m)
+    if not is_multiple(r.length_m, det.spacing_m):
+        _fail(
+            "detectors.spacing_m",
+            det.spacing_m,
+            f"must divide road.length_m = {r.length_m:g} into whole intervals",
+        )
+    _positive("detectors.period_s", det.period_s, s.duration_s)
+    _multiple("detectors.period_s", det.period_s, "driver.step_s", dt)
+    _multiple("detectors.period_s", det.period_s, "ctm.step_s", s.ctm.step_s)
+    _nonneg("detectors.flow_noise_sd_veh_h", det.flow_noise_sd_veh_h, 3600.0)
+    _nonneg("detectors.occupancy_noise_sd_pct", det.occupancy_noise_sd_pct, 100.0)
+    if not dr.length_m < det.end_offset_m < det.spacing_m / 2:
+        _fail(
+            "detectors.end_offset_m",
+            det.end_offset_m,
+            f"must be in (driver.length_m = {dr.length_m:g}, detectors.spacing_m/2 = "
+            f"{det.spacing_m / 2:g}) so that inserted vehicles cross the entrance loop",
+        )
+
+    if det.fault != "none":
+        loops = set(s.loop_positions_m)
+        for i, x in enumerate(det.fault_loops_m):
+            if x not in loops:
+                _fail(
+                    f"detectors.fault_loops_m[{i}]",
+                    x,
+                    f"must be a loop position (multiples of detectors.spacing_m = "
+                    f"{det.spacing_m:g} in [0, {r.length_m:g}])",
+                )
+        if not det.fault_loops_m:
+            _fail("detectors.fault_loops_m", [], "must name at least one loop when fault is set")
+        if not 0.0 <= det.fault_from_s < det.fault_until_s <= s.duration_s:
+            _fail(
+                "detectors.fault_until_s",
+                det.fault_until_s,
+                f"need 0 <= detectors.fault_from_s ({det.fault_from_s:g}) < fault_until_s <= "
+                f"duration_s ({s.duration_s:g})",
+            )
+
+    c = s.ctm
+    _positive("ctm.cell_m", c.cell_m, r.length_m)
+    if not is_multiple(r.length_m, c.cell_m):
+        _fail("ctm.cell_m", c.cell_m, f"cells must tile road.length_m = {r.length_m:g} exactly")
+    # loops sit on cell boundaries
+    _multiple("detectors.spacing_m", det.spacing_m, "ctm.cell_m", c.cell_m)
+    _positive("ctm.step_s", c.step_s, det.period_s)
+    _multiple("ctm.step_s", c.step_s, "driver.step_s", dt)
+    if not 0.0 <= c.sag_cells_from_m < r.length_m or not (
+        c.sag_cells_from_m == 0.0 or is_multiple(c.sag_cells_from_m, c.cell_m)
+    ):
+        _fail(
+            "ctm.sag_cells_from_m",
+            c.sag_cells_from_m,
+            f"must be a cell boundary (multiple of ctm.cell_m = {c.cell_m:g}) inside the road",
+        )
+    _positive("ctm.rho_jam_veh_km", c.rho_jam_veh_km, 500.0)
+    e = s.estimation
+    v_hi = c.cell_m / c.step_s
+    if e.v_fr_max_mps > v_hi + 1e-9:
+        _fail(
+            "estimation.v_fr_max_mps",
+            e.v_fr_max_mps,
+            f"must be <= ctm.cell_m/ctm.step_s = {v_hi:.4g} m/s (CFL condition)",
+        )
+    if not 0.0 < e.v_fr_min_mps < e.v_fr_max_mps:
+        _fail(
+            "estimation.v_fr_min_mps",
+            e.v_fr_min_mps,
+            f"must be in (0, estimation.v_fr_max_mps = {e.v_fr_max_mps:g})",
+        )
+    if not e.v_fr_min_mps <= c.v_fr_mps <= e.v_fr_max_mps:
+        _fail(
+            "ctm.v_fr_mps",
+            c.v_fr_mps,
+            f"must be in [estimation.v_fr_min_mps, estimation.v_fr_max_mps] = "
+            f"[{e.v_fr_min_mps:g}, {e.v_fr_max_mps:g}] (CFL: v_fr*ctm.step_s <= ctm.cell_m)",
+        )
+    if not 0.0 < e.rho_cr_min_veh_km < e.rho_cr_max_veh_km < c.rho_jam_veh_km:
+        _fail(
+            "estimation.rho_cr_max_veh_km",
+            e.rho_cr_max_veh_km,
+            f"need 0 < rho_cr_min_veh_km ({e.rho_cr_min_veh_km:g}) < rho_cr_max_veh_km < "
+            f"ctm.rho_jam_veh_km ({c.rho_jam_veh_km:g})",
+        )
+    for name in ("rho_cr_nor_veh_km", "rho_cr_sag_veh_km"):
+        v = getattr(c, name)
+        if not e.rho_cr_min_veh_km <= v <= e.rho_cr_max_veh_km:
+            _fail(
+                f"ctm.{name}",
+                v,
+                f"must be in [estimation.rho_cr_min_veh_km, estimation.rho_cr_max_veh_km] = "
+                f"[{e.rho_cr_min_veh_km:g}, {e.rho_cr_max_veh_km:g}]",
+            )
+    for name in (
+        "flow_sd_veh_h",
+        "occupancy_sd_pct",
+        "density_process_sd_veh_km",
+        "v_fr_walk_sd_mps",
+        "rho_cr_walk_sd_veh_km",
+        "density_init_sd_veh_km",
+        "v_fr_init_sd_mps",
+        "rho_cr_init_sd_veh_km",
+    ):
+        _positive(f"estimation.{name}", getattr(e, name))
+
+    j = s.jad
+    if not 0.0 <= j.abv_depart_s < (s.duration_s if j.abv else math.inf):
+        _fail("jad.abv_depart_s", j.abv_depart_s, f"must be in [0, duration_s = {s.duration_s:g})")
+    if not 0.0 <= j.p_jst_m < j.p_jen_m:
+        _fail("jad.p_jst_m", j.p_jst_m, f"must be in [0, jad.p_jen_m = {j.p_jen_m:g})")
+    if not j.p_jen_m < j.p_ep_m < r.length_m:
+        _fail(
+            "jad.p_ep_m",
+            j.p_ep_m,
+            f"must be in (jad.p_jen_m = {j.p_jen_m:g}, road.length_m = {r.length_m:g})",
+        )
+    if not -10.0 <= j.a_si_min_mps2 < 0.0:
+        _fail("jad.a_si_min_mps2", j.a_si_min_mps2, "must be in [-10, 0)")
+    _positive("jad.a_si_max_mps2", j.a_si_max_mps2, 10.0)
+    _positive("jad.v_si_min_mps", j.v_si_min_mps, dr.v_des_mps)
+    _positive("jad.control_step_s", j.control_step_s, det.period_s)
+    _multiple("jad.control_step_s", j.control_step_s, "driver.step_s", dt)
+    if j.enabled and not j.abv:
+        _fail("jad.enabled", True, "needs jad.abv = true (there is no vehicle to control)")
+    _positive("jad.horizon_s", j.horizon_s, 86400.0)
+
+    _positive("output.trajectory_period_s", s.output.trajectory_period_s, s.duration_s)
+    _multiple("output.trajectory_period_s", s.output.trajectory_period_s, "driver.step_s", dt)
+    w = s.output.att_window_s
+    if w and not (len(w) == 2 and 0.0 <= w[0] < w[1] <= s.duration_s):
+        _fail(
+            "output.att_window_s",
+            list(w),
+            f"must be [] (automatic) or [t0, t1] with 0 <= t0 < t1 <= duration_s = "
+            f"{s.duration_s:g}",
+        )

@@ -1,0 +1,319 @@
+"""The co-simulation clock: one loop, one owner of time.
+
+Every Δt_vt the truth model (IDM+ with gradient, :mod:`jadsumo.truth.idm`) computes the next speed
+of
+every vehicle from the current state and the session imposes it; SUMO then moves the vehicles,
+inserts new ones and removes those that reached the exit. Every step the loops are measured
+on the mirrored positions (:mod:`jadsumo.truth.loops`: counts, time occupancy and speed, with the
+entry and exit times inside the step) and every ΔT_m their period's readings, with SUMO's own
+E1 readings beside them for cross-checking, go to the recorder and the estimator; every
+``output.trajectory_period_s`` the recorder samples the trajectories.
+
+Time is an integer step counter k (t = k·Δt_vt), so the periodic tasks fire on exact multiples.
+
+The platoon mirror: on a single lane vehicles never overtake, so the vehicles ordered front to
+back are the insertion order, arrivals leave from the front and new vehicles join at the back.
+The loop keeps their lane positions and speeds in numpy arrays and advances positions itself
+(pos += v·Δt, exactly SUMO's Euler update of an imposed speed) instead of reading them back
+every step; once per loop period it reads SUMO's own positions and speeds, compares and
+re-synchronises (the largest discrepancies are reported as ``max_sync_error_m`` and
+``max_sync_error_mps``; both are 0.0 in every run so far: the mirror is SUMO's state bit for
+bit, which is why the trajectories can be sampled from it). A speed is
+sent to SUMO only when it changes (``setSpeed`` holds until changed), which in free flow at
+v_des is rare.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+from tqdm import tqdm
+
+from jadsumo.control.controller import JADController
+from jadsumo.estimation.periodic import PeriodicEstimation
+from jadsumo.numeric import FloatArray
+from jadsumo.scenario.schema import Scenario
+from jadsumo.sim.network import ABV_ID, NetworkFiles, loop_chainages, loop_ids, road_geometry
+from jadsumo.sim.recorder import Recorder
+from jadsumo.sim.sumo import SumoSession
+from jadsumo.truth.drivers import driver_schedule
+from jadsumo.truth.fuel import vt_micro_rate_scalar
+from jadsumo.truth.kernel import advance_platoon
+from jadsumo.truth.loops import LoopMeter
+from jadsumo.truth.road import grade
+
+
+@dataclass
+class Timings:
+    """Wall time [s] spent in each part of the loop."""
+
+    sumo_step: float = 0.0
+    model: float = 0.0
+    set_speed: float = 0.0
+    bookkeeping: float = 0.0
+    sample: float = 0.0  # trajectories, loops and estimation
+    loops: float = 0.0  # the per-step loop measurement (jadsumo.truth.loops)
+    estimation: float = 0.0  # of which the estimator
+
+    def as_dict(self) -> dict[str, float]:
+        return {k: round(v, 4) for k, v in dataclasses.asdict(self).items()}
+
+
+@dataclass
+class Platoon:
+    """Vehicles on the lane, front (index 0) to back, mirrored from SUMO."""
+
+    ids: list[str] = field(default_factory=list)
+    pos: FloatArray = field(default_factory=lambda: np.empty(0))  # lane position of the front
+    v: FloatArray = field(default_factory=lambda: np.empty(0))
+    gc: FloatArray = field(default_factory=lambda: np.empty(0))  # compensated gradient (eq. 6)
+    accel: FloatArray = field(default_factory=lambda: np.empty(0))  # over the last step
+    fuel: FloatArray = field(default_factory=lambda: np.empty(0))  # VT-Micro so far [ml]
+    n_fresh: int = 0  # vehicles at the back not yet under external control
+
+    def drop_front(self, arrived: tuple[str, ...]) -> dict[str, float]:
+        """Remove the arrived vehicles; returns their accumulated fuel [ml]."""
+        gone = set(arrived)  # on one lane always the front vehicles; not assumed here
+        keep = np.array([i not in gone for i in self.ids])
+        fuel = {v: float(f) for v, f, kp in zip(self.ids, self.fuel, keep, strict=True) if not kp}
+        self.ids = [i for i in self.ids if i not in gone]
+        self.pos, self.v, self.gc, self.accel, self.fuel = (
+            a[keep] for a in (self.pos, self.v, self.gc, self.accel, self.fuel)
+        )
+        self.n_fresh = min(self.n_fresh, len(self.ids))
+        return fuel
+
+    def append(self, ids: tuple[str, ...], pos: FloatArray, v: FloatArray, gc: FloatArray) -> None:
+        order = np.argsort(-pos, kind="stable")  # several in one step: front first
+        self.ids.extend(ids[i] for i in order)
+        self.pos = np.concatenate((self.pos, pos[order]))
+        self.v = np.concatenate((self.v, v[order]))
+        self.gc = np.concatenate((self.gc, gc[order]))
+        self.accel = np.concatenate((self.accel, np.zeros(len(ids))))
+        self.fuel = np.concatenate((self.fuel, np.zeros(len(ids))))
+        self.n_fresh += len(ids)
+
+
+class SimHooks(Protocol):
+    """Observers of a simulation (e.g. the sumo-gui view); they must not change the traffic."""
+
+    def on_start(self, sim: SumoSession) -> None: ...
+    def on_abv(self, sim: SumoSession) -> None: ...
+    def on_step(self, sim: SumoSession, t_s: float) -> None: ...
+    def on_period(
+        self,
+        sim: SumoSession,
+        t_s: float,
+        estimation: PeriodicEstimation | None,
+        jad: JADController | None,
+    ) -> None: ...
+    def on_end(self, sim: SumoSession, t_s: float) -> None: ...
+
+
+@dataclass
+class RunStats:
+    """Counters the run reports in ``metrics.json``."""
+
+    collisions: int = 0  # vehicle-steps with a negative bumper-to-bumper gap
+    sumo_collisions: int = 0  # SUMO's own collision count (overlaps)
+    safety_clips: int = 0  # vehicle-steps where the truth model's safety clip bound
+    vehicle_steps: int = 0
+    max_sync_error_m: float = 0.0  # mirror vs SUMO, checked every detector period
+    max_sync_error_mps: float = 0.0
+    speed_commands: int = 0
+
+
+def simulate(
+    scenario: Scenario,
+    files: NetworkFiles,
+    command: list[str],
+    *,
+    progress: bool = True,
+    record: bool = True,
+    sumo_drives: bool = False,
+    estimation: PeriodicEstimation | None = None,
+    jad: JADController | None = None,
+    hooks: SimHooks | None = None,
+) -> tuple[Recorder, RunStats, Timings]:
+    """Run the co-simulation of ``scenario`` and return what it recorded.
+
+    Args:
+        scenario: the validated scenario.
+        files: the network written by :func:`jadsumo.sim.network.build_network`.
+        command: the SUMO command (:func:`jadsumo.sim.sumo.sumo_command`).
+        progress: show a progress bar (only on a TTY, and only after 2 s).
+        record: keep trajectories (the benchmark switches this off).
+        sumo_drives: impose nothing and let SUMO's own car-following model (the vType's IDM)
+            drive; used to check the harness against SUMO's IDM.
+        estimation: fed with every loop period's data (as the loops report it, noise included)
+            at the end of the period.
+        jad: the JAD controller: predicts after every analysis, commands the AbV every
+            control step.
+        hooks: called at the start, when the AbV enters, every loop period and at the end
+            (the replay in sumo-gui draws the view with them); they must not change traffic.
+    """
+    dt = scenario.driver.step_s
+    n_steps = round(scenario.duration_s / dt)
+    every_traj = round(scenario.output.trajectory_period_s / dt)
+    every_det = round(scenario.detectors.period_s / dt)
+    every_sync = every_det  # compare the mirror with SUMO's state once per loop period
+    every_ctrl = round(scenario.jad.control_step_s / dt)
+    abv_on_road = False
+    abv_a: float | None = None  # the AbV's commanded acceleration, held over a control step
+    x_abv = 0.0
+    mode = "free"
+    changes = driver_schedule(scenario)  # [(first step, params)]; the [driver] changes
+    params = changes.pop(0)[1]
+    road = road_geometry(scenario)
+    geom = files.geometry
+    # grade as a function of lane position: both maps are linear between the shape points,
+    # so interpolating this table is exact
+    table_lane = geom.to_lane_pos(geom.shape_x)
+    table_grade = grade(geom.shape_x, road)
+    is_idm = params.model == "idm"
+    det_ids = loop_ids(scenario)
+    rec = Recorder(scenario, loop_chainages(scenario), det_ids, record_trajectories=record)
+    stats = RunStats()
+    tm = Timings()
+    plat = Platoon()
+    clock = time.perf_counter
+    rng_det = np.random.default_rng([scenario.seed, 1])  # detector noise stream
+
+    bar = tqdm(
+        total=n_steps,
+        unit="step",
+        disable=not progress or None,
+        delay=2.0,
+        mininterval=0.5,
+        desc=scenario.name,
+        leave=False,
+    )
+    with SumoSession(command) as sim:
+        if hooks is not None:
+            hooks.on_start(sim)
+        meter = LoopMeter(sim.loop_positions(det_ids), params.length_m)
+        for k in range(n_steps):
+            t0 = clock()
+            if changes and k == changes[0][0]:
+                params = changes.pop(0)[1]
+            n = len(plat.ids)
+            if n and not sumo_drives:
+                v_old = plat.v
+                v_new = np.empty(n)
+                plat.accel = np.empty(n)
+                idx = np.empty(n + 1, dtype=np.intp)
+                if jad is not None and abv_on_road:
+                    i = plat.ids.index(ABV_ID)
+                    p_abv, p_lead = plat.pos[i], (plat.pos[i - 1] if i else np.inf)
+                    fuel_abv = plat.fuel[i]
+                n_changed, n_clip, n_neg = advance_platoon(
+                    plat.pos, v_old, plat.gc, table_lane, table_grade, params.length_m,
+                    params.v_des_mps, params.alpha_mps2, params.beta_mps2, params.delta,
+                    params.s0_m, params.T_s, params.theta_mps2, params.lambda_per_s,
+                    is_idm, dt, plat.n_fresh, v_new, plat.accel, idx, plat.fuel,
+                )  # fmt: skip
+                stats.safety_clips += n_clip
+                stats.collisions += n_neg
+                stats.vehicle_steps += n
+                if jad is not None and abv_on_road:
+                    if k % every_ctrl == 0:
+                        x_abv = float(geom.to_chainage(p_abv))
+                        a_ctrl, mode = jad.acceleration(k * dt, x_abv, v_old[i], plat.accel[i])
+                        abv_a = a_ctrl if mode in ("slow-in", "hold") else None
+                    if abv_a is not None:
+                        # the controller's command, still under the truth model's safety clip
+                        gap_abv = p_lead - params.length_m - p_abv
+                        v_cmd = min(max(0.0, v_old[i] + abv_a * dt), max(0.0, gap_abv / dt))
+                        v_new[i] = v_cmd
+                        plat.accel[i] = (v_cmd - v_old[i]) / dt
+                        plat.pos[i] = p_abv + v_cmd * dt
+                        plat.fuel[i] = (
+                            fuel_abv + vt_micro_rate_scalar(v_old[i], plat.accel[i]) * dt * 1000.0
+                        )
+                        idx[n_changed] = i  # (sent twice at worst: harmless)
+                        n_changed += 1
+                    if k % every_ctrl == 0:
+                        v_rec = np.nan if abv_a is None else v_new[i]
+                        jad.record(k * dt, x_abv, v_old[i], v_rec, mode)
+                if plat.n_fresh:
+                    sim.take_control(plat.ids[n - plat.n_fresh :])
+                    plat.n_fresh = 0
+                t1 = clock()
+                sim.set_speeds(plat.ids, idx[:n_changed], v_new)
+                stats.speed_commands += n_changed
+                plat.v = v_new
+                t2 = clock()
+                meter.step(plat.pos, v_new, dt)
+                t2b = clock()
+                tm.model += t1 - t0
+                tm.set_speed += t2 - t1
+                tm.loops += t2b - t2
+                t2 = t2b
+            else:
+                t2 = t0
+            sim.step()
+            t3 = clock()
+            tm.sumo_step += t3 - t2
+            t_now = (k + 1) * dt
+            arrived = sim.arrived()
+            if arrived:
+                rec.arrivals(arrived, t_now, plat.drop_front(arrived))
+                if ABV_ID in arrived:
+                    abv_on_road = False
+            departed = sim.departed()
+            if departed:
+                pos = sim.lane_positions(departed)
+                g0 = np.interp(pos, table_lane, table_grade)
+                plat.append(departed, pos, sim.speeds(departed), g0)
+                rec.departures(departed, t_now)
+                if ABV_ID in departed:
+                    abv_on_road = True
+                    if hooks is not None:
+                        hooks.on_abv(sim)
+            stats.sumo_collisions += sim.colliding_count()
+            t4 = clock()
+            tm.bookkeeping += t4 - t3
+            if plat.ids and (sumo_drives or (k + 1) % every_sync == 0):
+                # SUMO's own state: check the mirror against it and re-synchronise
+                pos_sumo = sim.lane_positions(plat.ids)
+                v_sumo = sim.speeds(plat.ids)
+                if not sumo_drives:
+                    err = float(np.max(np.abs(pos_sumo - plat.pos)))
+                    err_v = float(np.max(np.abs(v_sumo - plat.v)))
+                    stats.max_sync_error_m = max(stats.max_sync_error_m, err)
+                    stats.max_sync_error_mps = max(stats.max_sync_error_mps, err_v)
+                plat.pos = pos_sumo
+                plat.v = v_sumo
+                if sumo_drives:  # SUMO moved them: measure the loops on its step
+                    meter.step(plat.pos, plat.v, dt)
+            if (k + 1) % every_traj == 0 and plat.ids:
+                rec.trajectories(t_now, plat.ids, geom.to_chainage(plat.pos), plat.v, plat.accel)
+            if (k + 1) % every_det == 0:
+                n_veh, occ, spd = meter.read(scenario.detectors.period_s)
+                sumo_reading = sim.loop_interval(det_ids)
+                flow_fed, occ_fed = rec.detectors(t_now, n_veh, occ, spd, rng_det, sumo_reading)
+                if estimation is not None:
+                    t5 = clock()
+                    estimation.period(t_now, flow_fed, occ_fed)
+                    if jad is not None:
+                        x = None
+                        if abv_on_road:
+                            x = float(geom.to_chainage(plat.pos[plat.ids.index(ABV_ID)]))
+                        jad.on_period(t_now, x)
+                    tm.estimation += clock() - t5
+                if hooks is not None:
+                    hooks.on_period(sim, t_now, estimation, jad)
+            tm.sample += clock() - t4
+            if hooks is not None:
+                hooks.on_step(sim, t_now)
+            if (k + 1) % 100 == 0:
+                bar.update(100)
+        rec.pending = sim.pending_count()
+        if hooks is not None:
+            hooks.on_end(sim, n_steps * dt)
+    bar.close()
+    return rec, stats, tm

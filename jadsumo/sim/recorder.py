@@ -1,0 +1,182 @@
+"""The recorder: collects per-step samples in memory and turns them into tidy tables once.
+
+Tables follow the run-directory contract of DESIGN.md (edge units: veh/h, percent).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from jadsumo.numeric import FloatArray
+from jadsumo.scenario.schema import Scenario
+from jadsumo.sim.network import ABV_ID
+
+
+class Recorder:
+    """Collects what a run produces; :meth:`tables` builds the DataFrames at the end."""
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        loop_pos_m: FloatArray,
+        loop_ids: list[str],
+        record_trajectories: bool = True,
+    ) -> None:
+        self.scenario = scenario
+        self.loop_pos_m = np.asarray(loop_pos_m, dtype=float)
+        self.loop_ids = list(loop_ids)
+        self.record_trajectories = record_trajectories
+        self._traj: list[tuple[float, list[str], FloatArray, FloatArray, FloatArray]] = []
+        # (t, flow fed, occupancy fed, speed fed, flow raw, occupancy raw, fault status,
+        #  SUMO's own flow, occupancy and speed)
+        self._det: list[tuple[Any, ...]] = []
+        self.nominal_m = np.array(scenario.loop_positions_m, dtype=float)
+        self.depart_s: dict[str, float] = {}
+        self.arrive_s: dict[str, float] = {}
+        self.fuel_ml: dict[str, float] = {}  # VT-Micro over the whole trip, at arrival
+        self.pending = 0
+
+    # -- collection (hot path: keep cheap) -------------------------------------------------
+    def departures(self, ids: tuple[str, ...], t: float) -> None:
+        for v in ids:
+            self.depart_s[v] = t
+
+    def arrivals(self, ids: tuple[str, ...], t: float, fuel_ml: dict[str, float]) -> None:
+        for v in ids:
+            self.arrive_s[v] = t
+        self.fuel_ml.update(fuel_ml)
+
+    def trajectories(
+        self, t: float, ids: list[str], pos_m: FloatArray, v: FloatArray, a: FloatArray
+    ) -> None:
+        if self.record_trajectories:
+            self._traj.append((t, list(ids), pos_m.copy(), v.copy(), a.copy()))
+
+    def detectors(
+        self,
+        t: float,
+        n_veh: FloatArray,
+        occ_pct: FloatArray,
+        speed: FloatArray,
+        rng: np.random.Generator,
+        sumo_reading: tuple[FloatArray, FloatArray, FloatArray] | None = None,
+    ) -> tuple[FloatArray, FloatArray]:
+        """Store one period of loop data; noise and faults (scenario ``[detectors]``) are
+        applied here.
+
+        Args:
+            t: End of the period [s].
+            n_veh: Vehicles whose front crossed each loop in the period.
+            occ_pct: Time occupancy of each loop [%].
+            speed: Space-mean speed on each loop [m/s] (NaN: no vehicle).
+            rng: The detector-noise stream.
+            sumo_reading: SUMO's own E1 readings (count, occupancy %, speed m/s), recorded
+                beside the loop data for cross-checking (NaN if not given).
+
+        Returns the flow [veh/h] and occupancy [%] as fed to the estimator.
+        """
+        det = self.scenario.detectors
+        if sumo_reading is None:
+            sumo_reading = (np.full(n_veh.size, np.nan),) * 3
+        n_sumo, occ_sumo, spd_sumo = (np.array(a, dtype=float) for a in sumo_reading)
+        flow = n_veh * 3600.0 / det.period_s
+        f_noisy = flow.copy()
+        o_noisy = occ_pct.copy()
+        if det.flow_noise_sd_veh_h > 0:
+            f_noisy = np.maximum(0.0, f_noisy + rng.normal(0.0, det.flow_noise_sd_veh_h, flow.size))
+        if det.occupancy_noise_sd_pct > 0:
+            o_noisy = np.clip(
+                o_noisy + rng.normal(0.0, det.occupancy_noise_sd_pct, occ_pct.size), 0.0, 100.0
+            )
+        spd = speed.copy()
+        status = np.full(flow.size, "ok", dtype=object)
+        if det.fault != "none" and det.fault_from_s < t <= det.fault_until_s:
+            hit = np.isin(np.round(self.nominal_m, 6), np.round(det.fault_loops_m, 6))
+            status[hit] = det.fault
+            if det.fault in ("dropout", "nan"):
+                f_noisy[hit] = o_noisy[hit] = spd[hit] = np.nan
+            elif det.fault == "stuck" and self._det:
+                last = self._det[-1]
+                f_noisy[hit], o_noisy[hit], spd[hit] = last[1][hit], last[2][hit], last[3][hit]
+        self._det.append(
+            (
+                t, f_noisy, o_noisy, spd, flow, occ_pct.copy(), status,
+                n_sumo * 3600.0 / det.period_s, occ_sumo, spd_sumo,
+            )
+        )  # fmt: skip
+        return f_noisy, o_noisy
+
+    # -- tables --------------------------------------------------------------------------
+    def trajectory_table(self) -> pd.DataFrame:
+        """``t_s, vehicle, pos_m, speed_mps, accel_mps2, is_abv``."""
+        if not self._traj:
+            return pd.DataFrame(
+                {
+                    "t_s": pd.Series(dtype=float),
+                    "vehicle": pd.Series(dtype=str),
+                    "pos_m": pd.Series(dtype=float),
+                    "speed_mps": pd.Series(dtype=float),
+                    "accel_mps2": pd.Series(dtype=float),
+                    "is_abv": pd.Series(dtype=bool),
+                }
+            )
+        sizes = [len(ids) for _, ids, *_ in self._traj]
+        ids = [v for _, vs, *_ in self._traj for v in vs]
+        return pd.DataFrame(
+            {
+                "t_s": np.repeat([t for t, *_ in self._traj], sizes),
+                "vehicle": ids,
+                "pos_m": np.concatenate([p for _, _, p, _, _ in self._traj]),
+                "speed_mps": np.concatenate([v for _, _, _, v, _ in self._traj]),
+                "accel_mps2": np.concatenate([a for *_, a in self._traj]),
+                "is_abv": np.array([v == ABV_ID for v in ids], dtype=bool),
+            }
+        )
+
+    def detector_table(self) -> pd.DataFrame:
+        """``t_s`` (end of period), ``detector, pos_m, flow_veh_h, occupancy_pct, speed_mps``
+        as fed to the estimator, the noise- and fault-free ``flow_raw_veh_h,
+        occupancy_raw_pct``, the ``fault`` status, and SUMO's own E1 readings
+        ``flow_sumo_veh_h, occupancy_sumo_pct, speed_sumo_mps`` (see :mod:`jadsumo.truth.loops`)."""
+        m = len(self.loop_ids)
+        rows = len(self._det)
+
+        def col(k: int) -> Any:
+            return np.concatenate([r[k] for r in self._det]) if rows else []
+
+        return pd.DataFrame(
+            {
+                "t_s": np.repeat([r[0] for r in self._det], m),
+                "detector": self.loop_ids * rows,
+                "pos_m": np.tile(self.loop_pos_m, rows),
+                "flow_veh_h": col(1),
+                "occupancy_pct": col(2),
+                "speed_mps": col(3),
+                "flow_raw_veh_h": col(4),
+                "occupancy_raw_pct": col(5),
+                "fault": col(6).astype(str) if rows else [],
+                "flow_sumo_veh_h": col(7),
+                "occupancy_sumo_pct": col(8),
+                "speed_sumo_mps": col(9),
+            }
+        )
+
+    def travel_times(self) -> pd.DataFrame:
+        """One row per inserted vehicle: ``vehicle, depart_s, arrive_s, travel_time_s,
+        fuel_ml`` (VT-Micro over the trip; NaN for vehicles still on the road at the end)."""
+        ids = list(self.depart_s)
+        dep = np.array([self.depart_s[v] for v in ids], dtype=float)
+        arr = np.array([self.arrive_s.get(v, np.nan) for v in ids], dtype=float)
+        fuel = np.array([self.fuel_ml.get(v, np.nan) for v in ids], dtype=float)
+        return pd.DataFrame(
+            {
+                "vehicle": ids,
+                "depart_s": dep,
+                "arrive_s": arr,
+                "travel_time_s": arr - dep,
+                "fuel_ml": fuel,
+            }
+        )
