@@ -162,9 +162,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
     from jadsumo.rundir import require_run_dir
 
     try:
-        run_dir = require_run_dir(
-            args.run_dir, ("scenario.toml", "trajectories.parquet", "net/sag.net.xml")
-        )
+        run_dir = require_run_dir(args.run_dir, ("scenario.toml", "trajectories.parquet"))
         if args.screenshot is not None and not args.screenshot.parent.is_dir():
             raise BadInput(f"--screenshot {str(args.screenshot)!r}: no such directory")
         r = replay(

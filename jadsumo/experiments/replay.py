@@ -16,6 +16,7 @@ The replay records trajectories like a run and compares them with the recorded o
 from __future__ import annotations
 
 import os
+import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -31,7 +32,7 @@ from jadsumo.scenario.loading import load_scenario
 from jadsumo.scenario.schema import Scenario
 from jadsumo.scenario.validation import is_multiple
 from jadsumo.sim.clock import simulate
-from jadsumo.sim.network import ABV_ID, LaneGeometry, NetworkFiles
+from jadsumo.sim.network import ABV_ID, build_network
 from jadsumo.sim.sumo import SumoSession, sumo_command
 
 VIEW = "View #0"
@@ -161,24 +162,21 @@ def replay(
             "`xvfb-run -a jadsumo replay ...` for a headless screenshot)"
         )
     short = scenario.replace({"duration_s": until})
-    net_dir = run_dir / "net"
-    files = NetworkFiles(
-        net=net_dir / "sag.net.xml",
-        loops=net_dir / "loops.add.xml",
-        routes=net_dir / "sag.rou.xml",
-        geometry=LaneGeometry.from_net(net_dir / "sag.net.xml"),
-        n_vehicles=0,
-    )
-    extra = ["--start", "true", "--quit-on-end", "true", "--window-size", "1280,720"]
-    command = sumo_command(short, files.net, files.routes, files.loops, gui=True, extra=extra)
-    estimation = PeriodicEstimation(short)
-    jad = JADController(short, estimation) if short.jad.enabled else None
-    # with a screenshot nobody watches: no pacing
-    delay = 0.0 if screenshot is not None else 1000.0 * dt / speed
-    view = GuiView(short, t_from, delay, screenshot, step_s=dt)
-    rec, stats, _ = simulate(
-        short, files, command, progress=False, estimation=estimation, jad=jad, hooks=view
-    )
+    # SUMO's input is regenerated from the (validated) scenario into a private temporary
+    # folder, never read from the run's net/: a run directory someone sent you cannot choose
+    # what SUMO loads or where it writes (e.g. a detector's file= attribute)
+    with tempfile.TemporaryDirectory(prefix="jadsumo-replay-") as tmp:
+        files = build_network(scenario, Path(tmp))
+        extra = ["--start", "true", "--quit-on-end", "true", "--window-size", "1280,720"]
+        command = sumo_command(short, files.net, files.routes, files.loops, gui=True, extra=extra)
+        estimation = PeriodicEstimation(short)
+        jad = JADController(short, estimation) if short.jad.enabled else None
+        # with a screenshot nobody watches: no pacing
+        delay = 0.0 if screenshot is not None else 1000.0 * dt / speed
+        view = GuiView(short, t_from, delay, screenshot, step_s=dt)
+        rec, stats, _ = simulate(
+            short, files, command, progress=False, estimation=estimation, jad=jad, hooks=view
+        )
     replayed = rec.trajectory_table()
     recorded = pd.read_parquet(run_dir / "trajectories.parquet")
     recorded = recorded[recorded["t_s"] <= until + 1e-9]

@@ -99,3 +99,25 @@ def test_replay_of_a_missing_run_exits_2(
 ) -> None:
     assert main(["replay", str(tmp_path / "nope")]) == 2
     assert "not a directory" in capsys.readouterr().err
+
+
+def test_replay_ignores_a_run_directorys_sumo_files(
+    run: Path, display: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A run someone sent you cannot make SUMO write elsewhere: its net/ is not used."""
+    sent = tmp_path / "sent"
+    shutil.copytree(run, sent)
+    evil = tmp_path / "elsewhere" / "written.xml"
+    evil.parent.mkdir()
+    loops = sent / "net" / "loops.add.xml"
+    loops.write_text(loops.read_text("utf-8").replace('file="NUL"', f'file="{evil}"'), "utf-8")
+    assert f'file="{evil}"' in loops.read_text("utf-8")
+    (sent / "net" / "sag.rou.xml").write_text("<routes/>\n", encoding="utf-8")  # no traffic
+    assert (
+        main(["replay", str(sent), "--until", "120", "--screenshot", str(tmp_path / "v.png")]) == 0
+    )
+    out = capsys.readouterr().out
+    r = json.loads(out[out.index("{") :])
+    assert not evil.exists() and list(evil.parent.iterdir()) == []
+    assert r["samples_matched"] == r["samples_recorded"] > 1_000  # the real traffic, replayed
+    assert r["max_position_error_m"] == 0.0
