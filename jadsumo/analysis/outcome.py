@@ -12,11 +12,20 @@ import numpy as np
 import pandas as pd
 from numpy.typing import ArrayLike
 
+from jadsumo.analysis.estimation_scores import JAM_SPEED_MPS
 from jadsumo.analysis.twin import twin_comparison
 from jadsumo.scenario.schema import Scenario
 from jadsumo.sim.network import ABV_ID
 
 Outcome: TypeAlias = Literal["proper", "under", "over"]
+"""The control outcome of an AbV that engaged and had a jam to absorb (paper Fig. 1)."""
+RunOutcome: TypeAlias = Literal["proper", "under", "over", "not-engaged", "no-jam", "none"]
+"""A JAD run's ``outcome`` in ``metrics.json``: an :data:`Outcome`, or ``not-engaged`` (the
+controller never drove the AbV: no slow-in step), ``no-jam`` (in the twin the same vehicle never
+met a queue: its speed between p_jst and p_ep stayed above :data:`JAM_SPEED_MPS`; nothing to
+absorb), ``none`` (the AbV did not reach p_ep in one of the two runs). Only ``proper`` is a
+success."""
+SUCCESS: tuple[RunOutcome, ...] = ("proper",)
 
 OUTCOME_TOLERANCE_S = 30.0
 """Default half-width [s] of the "proper" band of :func:`classify_outcome`.
@@ -126,36 +135,63 @@ def _crossing_time(traj: pd.DataFrame, vehicle: str, x: float) -> float | None:
     return float(t[i] + (x - p[i]) / (p[i + 1] - p[i]) * (t[i + 1] - t[i]))
 
 
+def _min_speed(traj: pd.DataFrame, lo_m: float, hi_m: float) -> float | None:
+    """The AbV's lowest sampled speed [m/s] with its front in [lo_m, hi_m], or None."""
+    abv = traj[traj["vehicle"] == ABV_ID]
+    on = abv[abv["pos_m"].between(lo_m, hi_m)]
+    return float(on["speed_mps"].min()) if len(on) else None
+
+
+def run_outcome(
+    t_arr: float | None,
+    t_true: float | None,
+    *,
+    engaged: bool,
+    twin_min_speed: float | None,
+    **evidence: Any,
+) -> RunOutcome:
+    """The :data:`RunOutcome` of a JAD run: ``not-engaged`` and ``no-jam`` first (whatever the
+    arrival), then ``none`` without both crossings, else :func:`classify_outcome` with the
+    ``evidence`` (``planned_s``, ``held_up``, ``crawled``)."""
+    if not engaged:
+        return "not-engaged"
+    if twin_min_speed is None or twin_min_speed >= JAM_SPEED_MPS:
+        return "no-jam"
+    if t_true is None or t_arr is None:
+        return "none"
+    return classify_outcome(t_arr, t_true, **evidence)
+
+
 def jad_metrics(scenario: Scenario, run: Path, twin: Path) -> dict[str, Any]:
     """Control outcome of a JAD run against its no-JAD twin.
 
     ``t_ep_true_s``: when the uncontrolled AbV (twin) reaches p_ep; ``arrival_s``: when the
     controlled one does; ``arrival_error_s`` = arrival − true end time; ``t_ep_final_s``: the
     last prediction made before the AbV arrived (the end time it steered for);
-    ``plan_error_s`` = t_ep_final − true end time; ``abv_min_speed_mps``: its lowest speed
-    between p_jst and p_ep; ``abv_held_up_s``: how long its own IDM+ braked it harder than
-    slow-in ever does (``a_si_min``; crash avoidance, eq. 18: slower traffic right ahead).
+    ``plan_error_s`` = t_ep_final − true end time; ``abv_min_speed_mps`` (``_nj_mps``: in the
+    twin): its lowest speed between p_jst and p_ep; ``abv_held_up_s``: how long its own IDM+
+    braked it harder than slow-in ever does (``a_si_min``; crash avoidance, eq. 18: slower
+    traffic right ahead); ``controller_engaged``: whether any control step was slow-in.
 
-    ``outcome`` (:func:`jadsumo.control.law.classify_outcome`, tolerance ``OUTCOME_TOLERANCE_S``):
-    ``over`` if the AbV arrived more than the tolerance late (a gap left behind the jam);
-    ``under`` if it ran into the jam — on a single lane it cannot pass the vehicles ahead, so
-    an early AbV does not arrive early, it queues: this is detected as its speed dropping below
-    ``jad.v_si_min_mps`` (lower than slow-in ever commands) or as a plan more than the
-    tolerance early together with IDM+ braking harder than slow-in (``abv_held_up_s`` > 0) —
-    else ``proper``. Plus the travel metrics of :func:`twin_comparison` (``delta_att_s`` =
-    ATT_nj − ATT_j, ``delta_afc_ml`` = AFC_nj − AFC_j over the vehicle set of
-    :mod:`jadsumo.analysis.travel`, common to both runs, …).
+    ``outcome`` (:func:`run_outcome`): ``not-engaged``, ``no-jam``, or by
+    :func:`classify_outcome` (tolerance ``OUTCOME_TOLERANCE_S``): ``over`` if the AbV arrived
+    more than the tolerance late (a gap left behind the jam); ``under`` if it ran into the jam —
+    on a single lane it cannot pass the vehicles ahead, so an early AbV does not arrive early,
+    it queues: this is detected as its speed dropping below ``jad.v_si_min_mps`` (lower than
+    slow-in ever commands) or as a plan more than the tolerance early together with IDM+
+    braking harder than slow-in (``abv_held_up_s`` > 0) — else ``proper``. Plus the travel
+    metrics of :func:`twin_comparison` (``delta_att_s`` = ATT_nj − ATT_j, ``delta_afc_ml`` =
+    AFC_nj − AFC_j over the vehicle set of :mod:`jadsumo.analysis.travel`, common to both
+    runs, …).
     """
-    p_ep = scenario.jad.p_ep_m
-    traj_j = pd.read_parquet(
-        run / "trajectories.parquet", columns=["t_s", "vehicle", "pos_m", "speed_mps"]
-    )
-    traj_n = pd.read_parquet(twin / "trajectories.parquet", columns=["t_s", "vehicle", "pos_m"])
-    t_true = _crossing_time(traj_n, ABV_ID, p_ep)
-    t_arr = _crossing_time(traj_j, ABV_ID, p_ep)
-    abv_j = traj_j[traj_j["vehicle"] == ABV_ID]
-    on = abv_j[abv_j["pos_m"].between(scenario.jad.p_jst_m, p_ep)]
-    v_min = float(on["speed_mps"].min()) if len(on) else None
+    j = scenario.jad
+    cols = ["t_s", "vehicle", "pos_m", "speed_mps"]
+    traj_j = pd.read_parquet(run / "trajectories.parquet", columns=cols)
+    traj_n = pd.read_parquet(twin / "trajectories.parquet", columns=cols)
+    t_true = _crossing_time(traj_n, ABV_ID, j.p_ep_m)
+    t_arr = _crossing_time(traj_j, ABV_ID, j.p_ep_m)
+    v_min = _min_speed(traj_j, j.p_jst_m, j.p_ep_m)
+    v_min_nj = _min_speed(traj_n, j.p_jst_m, j.p_ep_m)
     pred = pd.read_parquet(run / "predictions.parquet")
     before = pred[(pred["t_s"] <= (t_arr if t_arr is not None else np.inf))]["t_ep_s"].dropna()
     t_final = float(before.iloc[-1]) if len(before) else None
@@ -164,31 +200,26 @@ def jad_metrics(scenario: Scenario, run: Path, twin: Path) -> dict[str, Any]:
     held = held_up_time(
         slow["speed_mps"].to_numpy(),
         slow["v_cmd_mps"].to_numpy(),
-        scenario.jad.a_si_min_mps2,
+        j.a_si_min_mps2,
         scenario.driver.step_s,
-        scenario.jad.control_step_s,
+        j.control_step_s,
     )
-    err = None if t_true is None or t_arr is None else t_arr - t_true
-    outcome = (
-        "none"
-        if t_true is None or t_arr is None
-        else classify_outcome(
-            t_arr,
-            t_true,
-            planned_s=t_final,
-            held_up=held > 0.0,
-            crawled=v_min is not None and v_min < scenario.jad.v_si_min_mps,
-        )
-    )
+    outcome = run_outcome(
+        t_arr, t_true, engaged=len(slow) > 0, twin_min_speed=v_min_nj,
+        planned_s=t_final, held_up=held > 0.0,
+        crawled=v_min is not None and v_min < j.v_si_min_mps,
+    )  # fmt: skip
     return {
         "t_ep_true_s": t_true,
         "t_ep_final_s": t_final,
         "arrival_s": t_arr,
-        "arrival_error_s": err,
+        "arrival_error_s": None if t_true is None or t_arr is None else t_arr - t_true,
         "plan_error_s": None if t_true is None or t_final is None else t_final - t_true,
         "outcome": outcome,
         "outcome_tolerance_s": OUTCOME_TOLERANCE_S,
+        "controller_engaged": len(slow) > 0,
         "abv_min_speed_mps": v_min,
+        "abv_min_speed_nj_mps": v_min_nj,
         "abv_held_up_s": held,
         **twin_comparison(scenario, run, twin),
     }

@@ -41,8 +41,12 @@ def cmd_run(args: argparse.Namespace) -> int:
         progress = not args.no_progress and sys.stderr.isatty()
         m = run_scenario(scenario, out, progress=progress, force=args.force)
     att = "n/a" if m["att_s"] is None else f"{m['att_s']:.1f} s"
+    jad = ""
+    if "outcome" in m:
+        d = m.get("delta_att_s")
+        jad = f", JAD outcome {m['outcome']}, ΔATT {'n/a' if d is None else f'{d:+.1f} s'}"
     print(
-        f"{out}: {m['n_vehicles']} vehicles, ATT {att}, collisions {m['collisions']}, "
+        f"{out}: {m['n_vehicles']} vehicles, ATT {att}{jad}, collisions {m['collisions']}, "
         f"wall {m['wall_s']:.1f} s"
     )
     return EXIT_OK
