@@ -27,7 +27,7 @@ from jadsumo.rundir import (
     write_toml,
 )
 from jadsumo.scenario.errors import ScenarioError
-from jadsumo.scenario.loading import first_difference, load_scenario
+from jadsumo.scenario.loading import first_difference, load_scenario, parse_override
 from jadsumo.scenario.schema import Scenario
 from jadsumo.sim.clock import simulate
 from jadsumo.sim.network import build_network, demand_arrivals
@@ -150,8 +150,25 @@ def default_estimate_dir(run_dir: Path, method: str) -> Path:
     return run_dir / f"estimate-{method}"
 
 
+#: the sections whose fields a re-estimate of recorded loop data can honour: the filter's
+#: settings and the CTM it runs on; everything else (the road, the drivers, the loops' period,
+#: noise and faults, the controller) made the recorded data and cannot change after the fact
+ESTIMATE_SECTIONS = ("estimation", "ctm")
+
+
 def estimate_scenario(run_dir: Path, method: str, overrides: list[str]) -> Scenario:
-    """The scenario an estimate of ``run_dir`` with ``method`` and ``overrides`` is made from."""
+    """The scenario an estimate of ``run_dir`` with ``method`` and ``overrides`` is made from.
+
+    Raises:
+        ScenarioError: an override outside :data:`ESTIMATE_SECTIONS`.
+    """
+    for item in overrides:
+        key, _ = parse_override(item)
+        if key.split(".")[0] not in ESTIMATE_SECTIONS:
+            raise ScenarioError(
+                f"--set {key}: cannot change when re-estimating recorded loop data; only "
+                f"{', '.join(s + '.*' for s in ESTIMATE_SECTIONS)} fields can"
+            )
     return load_scenario(run_dir / "scenario.toml", [*overrides, f"estimation.method='{method}'"])
 
 
