@@ -40,10 +40,15 @@ Result = dict[str, Any]
 
 @dataclass(frozen=True)
 class Run:
-    """One simulation to execute: its directory name under the sweep's folder and its scenario."""
+    """One simulation to execute: its directory name under the sweep's folder and its scenario.
+
+    ``replace``: the directory exists but is broken (e.g. an unreadable ``metrics.json``); the
+    run replaces it instead of being skipped as complete.
+    """
 
     name: str
     scenario: Scenario
+    replace: bool = False
 
 
 Worker = Callable[[Run, str], Result]
@@ -57,11 +62,11 @@ def run_one(run: Run, out_dir: str) -> Result:
     from jadsumo.experiments.run import run_scenario
 
     out = Path(out_dir) / run.name
-    if (out / "metrics.json").is_file():
+    if not run.replace and (out / "metrics.json").is_file():
         return {"case": run.name, "status": "skipped (complete)"}
     t0 = time.perf_counter()
     try:
-        run_scenario(run.scenario, out, progress=False)
+        run_scenario(run.scenario, out, progress=False, force=run.replace)
     except Exception as exc:  # reported, not raised: the other runs go on
         return {
             "case": run.name,
@@ -136,20 +141,41 @@ def _death(exitcode: int | None) -> str:
     return f"worker process died: exit status {exitcode}"
 
 
+def _stop(proc: Any) -> None:
+    """Terminate a worker process (SIGTERM, then SIGKILL after 10 s) and reap it."""
+    proc.terminate()
+    proc.join(timeout=10)
+    if proc.is_alive():
+        proc.kill()
+        proc.join()
+
+
+def _timed_out(run: Run, timeout_s: float) -> Result:
+    return {
+        "case": run.name,
+        "status": "failed",
+        "error": f"timed out after {timeout_s:g} s (--run-timeout); the run was stopped",
+    }
+
+
 @dataclass
 class LocalExecutor:
-    """One fresh ``spawn`` process per run, at most ``jobs`` at a time."""
+    """One fresh ``spawn`` process per run, at most ``jobs`` at a time; a run still going after
+    ``run_timeout_s`` [s] is stopped and fails alone (None: no limit)."""
 
     jobs: int = 2
     worker: Worker = run_one
+    run_timeout_s: float | None = None
 
     def map(self, runs: list[Run], out_dir: Path, progress: bool = True) -> list[Result]:
         out_dir.mkdir(parents=True, exist_ok=True)
         ctx = mp.get_context("spawn")
         pending = list(reversed(runs))
         running: dict[int, tuple[Any, Connection, Run]] = {}
+        started: dict[int, float] = {}
         results: list[Result] = []
         bar = Progress(len(runs), progress)
+        limit = self.run_timeout_s
         try:
             while pending or running:
                 while pending and len(running) < self.jobs:
@@ -161,8 +187,23 @@ class LocalExecutor:
                     proc.start()
                     send.close()
                     running[proc.sentinel] = (proc, recv, run)
-                for sentinel in wait(list(running)):
-                    assert isinstance(sentinel, int)
+                    started[proc.sentinel] = time.monotonic()
+                timeout = None
+                if limit is not None:
+                    first = min(started[s] for s in running)
+                    timeout = max(0.0, first + limit - time.monotonic())
+                ready = [s for s in wait(list(running), timeout=timeout) if isinstance(s, int)]
+                if not ready and limit is not None:
+                    now = time.monotonic()
+                    for sentinel in [s for s in running if now - started[s] >= limit]:
+                        proc, recv, run = running.pop(sentinel)
+                        _stop(proc)
+                        recv.close()
+                        remove_unfinished(out_dir, run.name)
+                        results.append(_timed_out(run, limit))
+                        bar.update(results[-1])
+                    continue
+                for sentinel in ready:
                     proc, recv, run = running.pop(sentinel)
                     result: Result | None = None
                     if recv.poll():
@@ -182,10 +223,7 @@ class LocalExecutor:
             for proc, _recv, _run in running.values():
                 proc.terminate()
             for proc, recv, run in running.values():
-                proc.join(timeout=10)
-                if proc.is_alive():
-                    proc.kill()
-                    proc.join()
+                _stop(proc)
                 recv.close()
                 remove_unfinished(out_dir, run.name)
             raise
@@ -218,6 +256,7 @@ class RayExecutor:
     jobs: int = 2
     address: str | None = None
     worker: Worker = run_one
+    run_timeout_s: float | None = None
 
     def map(self, runs: list[Run], out_dir: Path, progress: bool = True) -> list[Result]:
         try:
@@ -238,13 +277,35 @@ class RayExecutor:
             ray.init(**kwargs)
         remote = ray.remote(num_cpus=1, max_calls=1, max_retries=0)(self.worker)
         out = str(out_dir.resolve())
-        refs = {remote.remote(run, out): run for run in runs}
+        # without a time limit every task is submitted at once and the cluster schedules them;
+        # with one, at most ``jobs`` are in flight, so a task's clock starts when it is sent
+        limit = self.run_timeout_s
+        pending = list(reversed(runs))
+        refs: dict[Any, Run] = {}
+        sent: dict[Any, float] = {}
         results: list[Result] = []
         bar = Progress(len(runs), progress)
+        waiting: list[Any] = []
         try:
-            waiting = list(refs)
-            while waiting:
-                ready, waiting = ray.wait(waiting, num_returns=1)
+            while pending or waiting:
+                while pending and (limit is None or len(waiting) < self.jobs):
+                    run = pending.pop()
+                    ref = remote.remote(run, out)
+                    refs[ref], sent[ref] = run, time.monotonic()
+                    waiting.append(ref)
+                timeout = None
+                if limit is not None:
+                    timeout = max(0.0, min(sent[r] for r in waiting) + limit - time.monotonic())
+                ready, waiting = ray.wait(waiting, num_returns=1, timeout=timeout)
+                if not ready and limit is not None:
+                    now = time.monotonic()
+                    for ref in [r for r in waiting if now - sent[r] >= limit]:
+                        ray.cancel(ref, force=True)
+                        remove_unfinished(out_dir, refs[ref].name)
+                        results.append(_timed_out(refs[ref], limit))
+                        bar.update(results[-1])
+                        waiting.remove(ref)
+                    continue
                 for ref in ready:
                     run = refs[ref]
                     try:
@@ -269,13 +330,17 @@ class RayExecutor:
 
 
 def make_executor(
-    backend: str, jobs: int, address: str | None = None, worker: Worker = run_one
+    backend: str,
+    jobs: int,
+    address: str | None = None,
+    worker: Worker = run_one,
+    run_timeout_s: float | None = None,
 ) -> Executor:
     """The executor for ``backend`` (``local`` or ``ray``)."""
     if backend == "local":
-        return LocalExecutor(jobs, worker)
+        return LocalExecutor(jobs, worker, run_timeout_s)
     if backend == "ray":
-        return RayExecutor(jobs, address, worker)
+        return RayExecutor(jobs, address, worker, run_timeout_s)
     raise ValueError(f"--backend {backend!r}: allowed: {', '.join(BACKENDS)}")
 
 

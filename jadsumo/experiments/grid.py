@@ -82,7 +82,46 @@ def case_name(values: dict[str, Any]) -> str:
     return name
 
 
-def load_grid(path: Path) -> list[SweepCase]:
+MAX_RUNS = 500
+"""The most cases a grid may expand to unless the caller allows more (``--max-runs``): about
+an hour of 60-s runs on 2 cores, 4 hours at the paper's full length. Counted before anything is
+expanded, so a grid of millions is refused at once instead of filling the memory."""
+
+#: names a case cannot have: the files a sweep or the paper set writes beside the runs
+RESERVED_NAMES = frozenset(
+    {"summary.csv", "summary.parquet", "runs.json", "RESULTS.md", "fig6_benefits.png",
+     "fig_sensitivity.png", "twin"}
+)  # fmt: skip
+RESERVED_SUFFIXES = (".csv", ".parquet", ".json", ".md", ".png", ".lock", ".tmp")
+MAX_NAME_CHARS = 120
+
+
+def check_case_name(name: str) -> str | None:
+    """What is wrong with ``name`` as a case (run directory) name, or None: letters, digits,
+    ``.``, ``-``, ``_``, not starting with ``.``, at most :data:`MAX_NAME_CHARS` characters,
+    and not a name (or suffix) of the files the sweep writes (:data:`RESERVED_NAMES`)."""
+    if not _safe_name(name):
+        return "must be a non-empty name of letters, digits, '.', '-', '_' (not starting with '.')"
+    if len(name) > MAX_NAME_CHARS:
+        return f"must be at most {MAX_NAME_CHARS} characters, has {len(name)}"
+    if name in RESERVED_NAMES or name.endswith(RESERVED_SUFFIXES) or name.startswith("fig5_"):
+        return "is reserved for the files a sweep writes (summary, runs.json, RESULTS.md, figures)"
+    return None
+
+
+def grid_size(data: dict[str, Any]) -> int:
+    """How many cases a grid's ``[grid]`` (product of the list lengths) or ``[[cases]]``
+    (their number) holds, without expanding it; 0 if neither is a usable table or list."""
+    if isinstance(data.get("grid"), dict):
+        size = 1
+        for values in _flatten(data["grid"]).values():
+            size *= len(values) if isinstance(values, list) else 1
+        return size
+    cases = data.get("cases")
+    return len(cases) if isinstance(cases, list) else 0
+
+
+def load_grid(path: Path, max_runs: int = MAX_RUNS) -> list[SweepCase]:
     """Read and expand a grid file into validated cases (raises :class:`SweepError`)."""
     where = str(path)
     if not path.is_file():
@@ -93,11 +132,14 @@ def load_grid(path: Path) -> list[SweepCase]:
         raise SweepError(f"GRID {where!r}: cannot read: {exc}") from None
     except tomllib.TOMLDecodeError as exc:
         raise SweepError(f"GRID {where!r}: malformed TOML: {exc}") from None
-    return expand_grid(data, path.parent, where)
+    return expand_grid(data, path.parent, where, max_runs)
 
 
-def expand_grid(data: dict[str, Any], root: Path, where: str = "GRID") -> list[SweepCase]:
-    """Expand the grid's data (see the module docstring) into validated cases."""
+def expand_grid(
+    data: dict[str, Any], root: Path, where: str = "GRID", max_runs: int = MAX_RUNS
+) -> list[SweepCase]:
+    """Expand the grid's data (see the module docstring) into validated cases; a grid of more
+    than ``max_runs`` cases is refused before it is expanded."""
     unknown = sorted(set(data) - set(GRID_KEYS))
     if unknown:
         raise SweepError(f"{where}: {unknown[0]}: unknown key; allowed: {', '.join(GRID_KEYS)}")
@@ -111,6 +153,12 @@ def expand_grid(data: dict[str, Any], root: Path, where: str = "GRID") -> list[S
         raise SweepError(f"{where}: set: must be a list of 'section.key=value' strings")
     if ("grid" in data) == ("cases" in data):
         raise SweepError(f"{where}: give exactly one of [grid] (cartesian) or [[cases]] (a list)")
+    size = grid_size(data)
+    if size > max_runs:
+        raise SweepError(
+            f"{where}: the grid holds {size} cases, more than --max-runs {max_runs}; pass "
+            f"--max-runs {size} to run them all, or --dry-run to list them first"
+        )
     combos: list[tuple[str | None, dict[str, Any]]] = []
     if "grid" in data:
         if not isinstance(data["grid"], dict) or not data["grid"]:
@@ -131,15 +179,17 @@ def expand_grid(data: dict[str, Any], root: Path, where: str = "GRID") -> list[S
                 raise SweepError(f"{where}: cases[{i}]: must be a table of field = value")
             entry = dict(entry)
             name = entry.pop("name", None)
-            if name is not None and (not isinstance(name, str) or not _safe_name(name)):
-                raise SweepError(
-                    f"{where}: cases[{i}].name = {name!r}: must be a non-empty name of "
-                    "letters, digits, '.', '-', '_'"
-                )
+            if name is not None:
+                why = check_case_name(name) if isinstance(name, str) else "must be a string"
+                if why is not None:
+                    raise SweepError(f"{where}: cases[{i}].name = {name!r}: {why}")
             combos.append((name, _flatten(entry)))
     cases: list[SweepCase] = []
     for i, (name, values) in enumerate(combos):
         label = name or (case_name(values) if values else f"case-{i:03d}")
+        why = check_case_name(label)
+        if why is not None:
+            raise SweepError(f"{where}: case {label!r}: the name {why}; give the case a name")
         overrides = [*common, *(_override(k, v) for k, v in values.items()), f"name='{label}'"]
         try:
             scenario = load_scenario(base, overrides)

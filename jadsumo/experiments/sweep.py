@@ -21,6 +21,7 @@ no-JAD run of the same truth serves as the twin.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import socket
@@ -77,13 +78,28 @@ JAD_METRICS = (
 )
 
 
-# --------------------------------------------------------------------------- the grid file
-
-
-# --------------------------------------------------------------------------- twins
-
-
 # --------------------------------------------------------------------------- running
+
+
+def broken_run(run_dir: Path) -> str | None:
+    """Why the run directory ``run_dir`` (which has a ``metrics.json``) cannot be used, or None
+    when it is complete: ``metrics.json`` must be a JSON object, ``scenario.toml`` a valid
+    scenario. A broken run is reported by name and run again; the others are kept."""
+    try:
+        m = json.loads((run_dir / "metrics.json").read_text("utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        return f"metrics.json: not valid JSON ({type(exc).__name__})"
+    if not isinstance(m, dict):
+        return f"metrics.json: expected a JSON object, found {type(m).__name__}"
+    try:
+        load_scenario(run_dir / "scenario.toml")
+    except ScenarioError as exc:
+        return str(exc)
+    return None
+
+
+def _complete(run_dir: Path) -> bool:
+    return (run_dir / "metrics.json").is_file() and broken_run(run_dir) is None
 
 
 def check_out_dir(out_dir: Path, runs: tuple[Run, ...]) -> None:
@@ -95,12 +111,9 @@ def check_out_dir(out_dir: Path, runs: tuple[Run, ...]) -> None:
         raise SweepError(str(exc)) from None
     for run in runs:
         done = out_dir / run.name
-        if not (done / "metrics.json").is_file():
+        if not _complete(done):
             continue
-        try:
-            old = load_scenario(done / "scenario.toml").to_dict()
-        except ScenarioError as exc:
-            raise SweepError(f"--out {str(out_dir)!r}: run {run.name!r}: {exc}") from None
+        old = load_scenario(done / "scenario.toml").to_dict()
         new = run.scenario.to_dict()
         diff = first_difference(old, new)
         if diff is not None:
@@ -164,13 +177,29 @@ def execute(p: Plan, out_dir: Path, executor: Executor, progress: bool = True) -
     the same folder at once.
     """
     check_out_dir(out_dir, p.runs)
-    todo = [r for r in p.runs if not (out_dir / r.name / "metrics.json").is_file()]
-    skipped = [{"case": r.name, "status": "skipped (complete)"} for r in p.runs if r not in todo]
+    broken = {
+        r.name: why
+        for r in p.runs
+        if (out_dir / r.name / "metrics.json").is_file()
+        and (why := broken_run(out_dir / r.name)) is not None
+    }
+    todo = [
+        dataclasses.replace(r, replace=True) if r.name in broken else r
+        for r in p.runs
+        if r.name in broken or not (out_dir / r.name / "metrics.json").is_file()
+    ]
+    names = {r.name for r in todo}
+    skipped = [
+        {"case": r.name, "status": "skipped (complete)"} for r in p.runs if r.name not in names
+    ]
     results: list[Result] = []
     if todo:
         claim_sweep_dir(out_dir)
         with sweep_lock(out_dir):
             results = executor.map(todo, out_dir, progress)
+    for r in results:
+        if r["case"] in broken:
+            r["status"] = f"{r['status']} (was broken: {broken[r['case']]})"
     return by_name([*skipped, *results])
 
 
@@ -190,14 +219,14 @@ def summarise(out_dir: Path, p: Plan, results: list[Result] | None = None) -> pd
         row["rho_cr_nor_ini_veh_km"] = c.scenario.ctm.rho_cr_nor_veh_km
         row["rho_cr_sag_ini_veh_km"] = c.scenario.ctm.rho_cr_sag_veh_km
         r = status.get(c.name, {})
-        complete = (run / "metrics.json").is_file()
+        complete = _complete(run)
         row["status"] = "complete" if complete else r.get("status", "missing")
         row["error"] = r.get("error")
         if complete:
             m = json.loads((run / "metrics.json").read_text())
             row.update({k: m.get(k) for k in SUMMARY_METRICS})
             twin = p.twin_of.get(c.name)
-            if twin is not None and (out_dir / twin / "metrics.json").is_file():
+            if twin is not None and _complete(out_dir / twin):
                 j = jad_metrics(c.scenario, run, out_dir / twin)
                 row.update({k: j.get(k) for k in JAD_METRICS})
         rows.append(row)
