@@ -124,6 +124,7 @@ def atomic_dir(final: Path, kind: str, *, replace: bool = False) -> Iterator[Pat
     claim_output(final, kind, replace=replace)
     final = final.resolve()
     final.parent.mkdir(parents=True, exist_ok=True)
+    remove_stale_temporaries(final)
     tmp = final.parent / f".{final.name}.tmp-{os.getpid()}"
     if tmp.exists():
         shutil.rmtree(tmp)
@@ -137,22 +138,70 @@ def atomic_dir(final: Path, kind: str, *, replace: bool = False) -> Iterator[Pat
         raise
 
 
+def pid_alive(pid: int) -> bool:
+    """Whether process ``pid`` runs on this host."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # alive, another user's
+        return True
+    return True
+
+
+def remove_stale_temporaries(final: Path) -> list[Path]:
+    """Remove what writers of ``final`` that no longer run left beside it (killed with
+    SIGKILL, a lost machine): ``.<name>.tmp-<pid>`` and ``.<name>.old-<pid>`` whose process is
+    gone. Live writers' temporaries are kept. Returns what was removed."""
+    removed = []
+    for p in final.parent.glob(f".{final.name}.*-*"):
+        stem, _, pid = p.name.rpartition("-")
+        if stem not in (f".{final.name}.tmp", f".{final.name}.old") or not pid.isdigit():
+            continue
+        if int(pid) != os.getpid() and not pid_alive(int(pid)):
+            if p.is_dir():
+                shutil.rmtree(p, ignore_errors=True)
+            else:
+                p.unlink(missing_ok=True)
+            removed.append(p)
+    return removed
+
+
+_RACE = (errno.ENOTEMPTY, errno.EEXIST, errno.ENOENT)
+
+
+def _lost_race(final: Path) -> OutputRefused:
+    return OutputRefused(
+        f"--out {str(final)!r}: another process wrote it while this one ran; its result is "
+        "kept, this one is discarded"
+    )
+
+
 def _commit(tmp: Path, final: Path, kind: str, replace: bool) -> None:
     if final.exists() and not _is_empty_dir(final):
         claim_output(final, kind, replace=replace)  # written by someone else meanwhile?
         old = final.parent / f".{final.name}.old-{os.getpid()}"
-        final.rename(old)
-        tmp.rename(final)
+        try:
+            final.rename(old)
+        except OSError as exc:  # another writer moved it first
+            if exc.errno in _RACE:
+                raise _lost_race(final) from None
+            raise
+        try:
+            tmp.rename(final)
+        except OSError as exc:
+            if exc.errno in _RACE:
+                shutil.rmtree(old, ignore_errors=True)  # the other writer's result stands
+                raise _lost_race(final) from None
+            old.rename(final)  # put the previous one back
+            raise
         shutil.rmtree(old, ignore_errors=True)
         return
     try:
         tmp.rename(final)  # onto nothing, or onto an empty directory
     except OSError as exc:
-        if exc.errno in (errno.ENOTEMPTY, errno.EEXIST):
-            raise OutputRefused(
-                f"--out {str(final)!r}: another process wrote it while this one ran; "
-                "its result is kept, this one is discarded"
-            ) from None
+        if exc.errno in _RACE:
+            raise _lost_race(final) from None
         raise
 
 
@@ -190,10 +239,16 @@ def require_run_dir(path: Path, needs: tuple[str, ...] = ("scenario.toml",)) -> 
 
 
 def write_atomic(path: Path, data: bytes) -> None:
-    """Write a file by rename, so a reader never sees half of it."""
+    """Write a file by rename, so a reader never sees half of it (temporaries of writers that
+    died are removed first; on any error this one's is)."""
+    remove_stale_temporaries(path)
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    tmp.write_bytes(data)
-    os.replace(tmp, path)
+    try:
+        tmp.write_bytes(data)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
 
 
 def save_figure(fig: Any, path: Path, dpi: int) -> None:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -19,6 +20,8 @@ from jadsumo.cli.parser import EXIT_BAD_INPUT, EXIT_FAIL, EXIT_INTERRUPTED, EXIT
 from jadsumo.rundir import OutputRefused
 from jadsumo.scenario.errors import ScenarioError
 from jadsumo.scenario.loading import load_scenario
+
+EXIT_TERMINATED = 143  # 128 + SIGTERM, as shells report it
 
 if TYPE_CHECKING:
     from jadsumo.experiments.executors import Executor
@@ -118,13 +121,16 @@ def _run_plan(args: argparse.Namespace, plan: Plan, out: Path) -> list[dict[str,
     check_out_dir(out, plan.runs)
     try:
         runs = execute(plan, out, executor, progress=not args.no_progress)
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:
         done = sum((out / r.name / "metrics.json").is_file() for r in plan.runs)
+        how = "terminated" if isinstance(exc, Terminated) else "interrupted"
         print(
-            f"jadsumo {args.command}: interrupted: {done} of {len(plan.runs)} runs are complete "
-            f"in {out}; run the same command again to resume",
+            f"jadsumo {args.command}: {how}: {done} of {len(plan.runs)} runs are complete in "
+            f"{out}; run the same command again to resume",
             file=sys.stderr,
         )
+        if isinstance(exc, Terminated):
+            raise
         return None
     for r in runs:
         print(f"{r['case']}: {r['status']}" + (f" ({r['error']})" if "error" in r else ""))
@@ -226,16 +232,28 @@ COMMANDS = {
 }
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, handled like Ctrl-C: half-written directories are removed, workers stopped."""
+
+
+def _on_sigterm(signum: int, frame: Any) -> None:
+    raise Terminated()
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    previous = signal.signal(signal.SIGTERM, _on_sigterm)
     try:
         return COMMANDS[args.command](args)
     except (ScenarioError, BadInput, OutputRefused) as exc:
         print(f"jadsumo {args.command}: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    except KeyboardInterrupt:
-        print(f"jadsumo {args.command}: interrupted", file=sys.stderr)
-        return EXIT_INTERRUPTED
+    except KeyboardInterrupt as exc:
+        if not isinstance(exc, Terminated) or args.command not in ("paper", "sweep"):
+            print(f"jadsumo {args.command}: interrupted", file=sys.stderr)
+        return EXIT_TERMINATED if isinstance(exc, Terminated) else EXIT_INTERRUPTED
     except Exception as exc:
         print(f"jadsumo {args.command}: failed: {type(exc).__name__}: {exc}", file=sys.stderr)
         return EXIT_FAIL
+    finally:
+        signal.signal(signal.SIGTERM, previous)

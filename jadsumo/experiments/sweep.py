@@ -34,7 +34,7 @@ import pandas as pd
 
 from jadsumo.experiments.executors import Executor, Result, Run, by_name
 from jadsumo.experiments.grid import Plan, SweepError
-from jadsumo.rundir import OutputRefused, claim_output, claim_sweep_dir, write_atomic
+from jadsumo.rundir import OutputRefused, claim_output, claim_sweep_dir, pid_alive, write_atomic
 from jadsumo.scenario.errors import ScenarioError
 from jadsumo.scenario.loading import first_difference, load_scenario
 
@@ -126,16 +126,6 @@ def check_out_dir(out_dir: Path, runs: tuple[Run, ...]) -> None:
 LOCK_NAME = ".sweep.lock"
 
 
-def _pid_alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:  # alive, another user's
-        return True
-    return True
-
-
 @contextmanager
 def sweep_lock(out_dir: Path) -> Iterator[None]:
     """One sweep at a time per folder: ``out_dir/.sweep.lock`` holds the host and pid.
@@ -151,9 +141,13 @@ def sweep_lock(out_dir: Path) -> Iterator[None]:
         except FileExistsError:
             try:
                 host, pid = lock.read_text("utf-8").split()
-            except (OSError, ValueError):
-                host, pid = "?", "-1"
-            stale = host == socket.gethostname() and not _pid_alive(int(pid))
+                int(pid)
+            except (OSError, UnicodeDecodeError, ValueError):
+                raise SweepError(
+                    f"--out {str(out_dir)!r}: {LOCK_NAME} there is unreadable (not 'HOST PID'); "
+                    "remove it if no sweep is writing into that folder"
+                ) from None
+            stale = host == socket.gethostname() and not pid_alive(int(pid))
             if not stale:
                 raise SweepError(
                     f"--out {str(out_dir)!r}: another sweep is writing into it (pid {pid} on "
