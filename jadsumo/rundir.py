@@ -258,3 +258,53 @@ def save_figure(fig: Any, path: Path, dpi: int) -> None:
     buf = io.BytesIO()
     fig.savefig(buf, dpi=dpi, format="png")
     write_atomic(path, buf.getvalue())
+
+
+class RunDataError(ValueError):
+    """A run directory's file that cannot be used: unreadable, or not what jadsumo writes there
+    (exit status 2: the message names the file and what is wrong)."""
+
+
+#: the columns every reader of a run's tables relies on (tables may hold more)
+TABLE_COLUMNS: dict[str, tuple[str, ...]] = {
+    "trajectories.parquet": ("t_s", "vehicle", "pos_m", "speed_mps", "accel_mps2", "is_abv"),
+    "detectors.parquet": ("t_s", "detector", "pos_m", "flow_veh_h", "occupancy_pct", "speed_mps"),
+    "estimates.parquet": ("t_s", "cell", "density_veh_km", "true_density_veh_km"),
+    "parameters.parquet": ("t_s", "v_fr_mps", "rho_cr_nor_veh_km", "rho_cr_sag_veh_km"),
+    "predictions.parquet": ("t_s", "shadow_pos_m", "t_ep_s"),
+    "abv.parquet": ("t_s", "pos_m", "speed_mps", "v_cmd_mps", "mode"),
+    "travel_times.parquet": ("vehicle", "depart_s", "arrive_s", "travel_time_s", "fuel_ml"),
+}
+
+
+def read_table(path: Path, columns: list[str] | None = None) -> pd.DataFrame:
+    """A run's Parquet table, checked: readable, and holding the columns of
+    :data:`TABLE_COLUMNS` (or ``columns``, which are then the ones read). Raises
+    :class:`RunDataError` naming the file."""
+    import pandas as pd
+
+    need = list(columns) if columns is not None else list(TABLE_COLUMNS.get(path.name, ()))
+    try:
+        import pyarrow.parquet as pq
+
+        have = pq.read_schema(path).names
+    except (OSError, ValueError) as exc:
+        raise RunDataError(f"{path}: not a readable Parquet table ({type(exc).__name__})") from None
+    missing = [c for c in need if c not in have]
+    if missing:
+        raise RunDataError(f"{path}: missing column {missing[0]!r} (not a jadsumo run table)")
+    try:
+        return pd.read_parquet(path, columns=columns)
+    except (OSError, ValueError) as exc:
+        raise RunDataError(f"{path}: not a readable Parquet table ({type(exc).__name__})") from None
+
+
+def read_metrics(path: Path) -> dict[str, Any]:
+    """A run's ``metrics.json`` as a dict; :class:`RunDataError` naming the file otherwise."""
+    try:
+        data = json.loads(path.read_text("utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        raise RunDataError(f"{path}: not valid JSON ({type(exc).__name__})") from None
+    if not isinstance(data, dict):
+        raise RunDataError(f"{path}: expected a JSON object, found {type(data).__name__}")
+    return data

@@ -14,6 +14,7 @@ from numpy.typing import ArrayLike
 
 from jadsumo.analysis.estimation_scores import JAM_SPEED_MPS
 from jadsumo.analysis.twin import twin_comparison
+from jadsumo.rundir import read_table
 from jadsumo.scenario.schema import Scenario
 from jadsumo.sim.network import ABV_ID
 
@@ -186,16 +187,16 @@ def jad_metrics(scenario: Scenario, run: Path, twin: Path) -> dict[str, Any]:
     """
     j = scenario.jad
     cols = ["t_s", "vehicle", "pos_m", "speed_mps"]
-    traj_j = pd.read_parquet(run / "trajectories.parquet", columns=cols)
-    traj_n = pd.read_parquet(twin / "trajectories.parquet", columns=cols)
+    traj_j = read_table(run / "trajectories.parquet", cols)
+    traj_n = read_table(twin / "trajectories.parquet", cols)
     t_true = _crossing_time(traj_n, ABV_ID, j.p_ep_m)
     t_arr = _crossing_time(traj_j, ABV_ID, j.p_ep_m)
     v_min = _min_speed(traj_j, j.p_jst_m, j.p_ep_m)
     v_min_nj = _min_speed(traj_n, j.p_jst_m, j.p_ep_m)
-    pred = pd.read_parquet(run / "predictions.parquet")
+    pred = read_table(run / "predictions.parquet")
     before = pred[(pred["t_s"] <= (t_arr if t_arr is not None else np.inf))]["t_ep_s"].dropna()
     t_final = float(before.iloc[-1]) if len(before) else None
-    abv = pd.read_parquet(run / "abv.parquet")
+    abv = read_table(run / "abv.parquet")
     slow = abv[abv["mode"] == "slow-in"]
     held = held_up_time(
         slow["speed_mps"].to_numpy(),

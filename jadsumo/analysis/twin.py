@@ -7,8 +7,6 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-import pandas as pd
-
 from jadsumo.analysis.travel import (
     abv_metrics,
     att_set,
@@ -18,6 +16,7 @@ from jadsumo.analysis.travel import (
     road_totals,
     travel_scores,
 )
+from jadsumo.rundir import read_table
 from jadsumo.scenario.schema import Scenario
 from jadsumo.units import VEH_S_PER_VEH_H
 
@@ -33,15 +32,15 @@ def twin_comparison(scenario: Scenario, run: Path, twin: Path) -> dict[str, Any]
     on the road at the end included); and the twin's AbV (``abv_*_nj``). Positive deltas =
     JAD helped.
     """
-    tj = pd.read_parquet(run / "travel_times.parquet")
-    tn = pd.read_parquet(twin / "travel_times.parquet")
+    tj = read_table(run / "travel_times.parquet")
+    tn = read_table(twin / "travel_times.parquet")
     window = att_window(scenario.output.att_window_s, [tj, tn], scenario.duration_s)
     ids, _ = att_set([tj, tn], window)
     free_s = free_flow_travel_time(scenario)
     j, nj = travel_scores(tj, ids, free_s), travel_scores(tn, ids, free_s)
     cols = ["t_s", "vehicle", "pos_m", "speed_mps"]
-    trj = pd.read_parquet(run / "trajectories.parquet", columns=cols)
-    trn = pd.read_parquet(twin / "trajectories.parquet", columns=cols)
+    trj = read_table(run / "trajectories.parquet", cols)
+    trn = read_table(twin / "trajectories.parquet", cols)
     ends = (scenario.duration_s, scenario.road.length_m, scenario.driver.v_des_mps)
     delay_j = road_totals(tj, trj, *ends)[1]
     delay_nj = road_totals(tn, trn, *ends)[1]

@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from jadsumo.cli.parser import EXIT_BAD_INPUT, EXIT_FAIL, EXIT_INTERRUPTED, EXIT_OK, build_parser
-from jadsumo.rundir import OutputRefused
+from jadsumo.rundir import OutputRefused, RunDataError
 from jadsumo.scenario.errors import ScenarioError
 from jadsumo.scenario.loading import load_scenario
 
@@ -245,7 +245,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     previous = signal.signal(signal.SIGTERM, _on_sigterm)
     try:
         return COMMANDS[args.command](args)
-    except (ScenarioError, BadInput, OutputRefused) as exc:
+    except (ScenarioError, BadInput, OutputRefused, RunDataError) as exc:
         print(f"jadsumo {args.command}: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except KeyboardInterrupt as exc:

@@ -23,10 +23,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pandas as pd
 
 from jadsumo.control.controller import JADController
 from jadsumo.estimation.periodic import PeriodicEstimation
+from jadsumo.rundir import read_table
 from jadsumo.scenario.errors import ScenarioError
 from jadsumo.scenario.loading import load_scenario
 from jadsumo.scenario.schema import Scenario
@@ -178,7 +178,7 @@ def replay(
             short, files, command, progress=False, estimation=estimation, jad=jad, hooks=view
         )
     replayed = rec.trajectory_table()
-    recorded = pd.read_parquet(run_dir / "trajectories.parquet")
+    recorded = read_table(run_dir / "trajectories.parquet")
     recorded = recorded[recorded["t_s"] <= until + 1e-9]
     m = recorded.merge(replayed, on=["t_s", "vehicle"], suffixes=("_rec", "_rep"), how="outer")
     both = m.dropna(subset=["pos_m_rec", "pos_m_rep"])

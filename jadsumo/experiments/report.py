@@ -3,7 +3,6 @@ figures (Figs. 5, 6 and the sensitivity chart) and ``RESULTS.md``."""
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -28,8 +27,9 @@ from jadsumo.experiments.paper import (
     sensitivity_cases,
 )
 from jadsumo.experiments.robustness import robustness_cases, robustness_markdown, robustness_summary
+from jadsumo.experiments.run import check_detectors_match
 from jadsumo.experiments.sweep import summarise, write_summary
-from jadsumo.rundir import save_figure, write_atomic
+from jadsumo.rundir import read_metrics, read_table, save_figure, write_atomic
 from jadsumo.scenario.loading import load_scenario
 from jadsumo.sim.network import loop_chainages
 
@@ -42,12 +42,13 @@ def run_figures(run_dir: Path) -> dict[str, Figure]:
     (with the predictions and the twin of a JAD run), the loop speeds and, when the run has
     estimates, densities and parameters against the truth."""
     scenario = load_scenario(run_dir / "scenario.toml")
-    traj = pd.read_parquet(run_dir / "trajectories.parquet")
-    det = pd.read_parquet(run_dir / "detectors.parquet")
+    traj = read_table(run_dir / "trajectories.parquet")
+    det = read_table(run_dir / "detectors.parquet")
+    check_detectors_match(scenario, det, run_dir)
     pred_file = run_dir / "predictions.parquet"
-    pred = pd.read_parquet(pred_file) if pred_file.is_file() else None
+    pred = read_table(pred_file) if pred_file.is_file() else None
     twin_file = run_dir / "twin" / "trajectories.parquet"
-    twin = pd.read_parquet(twin_file) if twin_file.is_file() else None
+    twin = read_table(twin_file) if twin_file.is_file() else None
     figures = {
         "time_space.png": time_space_diagram(
             traj, scenario, loop_chainages(scenario), predictions=pred, twin_traj=twin
@@ -55,12 +56,10 @@ def run_figures(run_dir: Path) -> dict[str, Figure]:
         "loop_speeds.png": loop_speed_heatmap(det, scenario),
     }
     if (run_dir / "estimates.parquet").is_file() and (run_dir / "parameters.parquet").is_file():
-        est = pd.read_parquet(run_dir / "estimates.parquet")
-        par = pd.read_parquet(run_dir / "parameters.parquet")
+        est = read_table(run_dir / "estimates.parquet")
+        par = read_table(run_dir / "parameters.parquet")
         metrics_file = run_dir / "metrics.json"
-        truth = (
-            json.loads(metrics_file.read_text()).get("fd_true") if metrics_file.is_file() else None
-        )
+        truth = read_metrics(metrics_file).get("fd_true") if metrics_file.is_file() else None
         figures["densities.png"] = density_comparison(est, scenario)
         figures["parameters.png"] = parameter_estimates(par, scenario, truth)
     return figures

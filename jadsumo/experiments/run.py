@@ -8,6 +8,7 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pandas as pd
 
 from jadsumo import __version__
@@ -18,9 +19,11 @@ from jadsumo.control.controller import JADController
 from jadsumo.estimation.periodic import PeriodicEstimation
 from jadsumo.rundir import (
     OutputRefused,
+    RunDataError,
     atomic_dir,
     claim_output,
     directory_kind,
+    read_table,
     write_json,
     write_marker,
     write_parquet,
@@ -30,7 +33,7 @@ from jadsumo.scenario.errors import ScenarioError
 from jadsumo.scenario.loading import first_difference, load_scenario, parse_override
 from jadsumo.scenario.schema import Scenario
 from jadsumo.sim.clock import simulate
-from jadsumo.sim.network import build_network, demand_arrivals
+from jadsumo.sim.network import build_network, demand_arrivals, loop_ids
 from jadsumo.sim.sumo import sumo_command
 
 
@@ -146,6 +149,29 @@ def _execute(scenario: Scenario, tmp: Path, progress: bool) -> dict[str, Any]:
     return metrics
 
 
+def check_detectors_match(scenario: Scenario, det: pd.DataFrame, run_dir: Path) -> None:
+    """Raise :class:`RunDataError` unless ``detectors.parquet`` is what ``scenario`` records:
+    the same loops, periods of ``detectors.period_s`` inside the run (catches a
+    ``scenario.toml`` edited after the run)."""
+    ids = sorted(set(det["detector"]))
+    want = sorted(loop_ids(scenario))
+    where = f"{run_dir / 'scenario.toml'} does not match {run_dir / 'detectors.parquet'}"
+    if ids != want:
+        raise RunDataError(
+            f"{where}: {len(want)} loops in the scenario, {len(ids)} in the data "
+            "(was scenario.toml edited after the run?)"
+        )
+    times = np.unique(det["t_s"].to_numpy(dtype=float))
+    period = scenario.detectors.period_s
+    off = np.abs(times / period - np.round(times / period))
+    if len(times) and (off.max() > 1e-6 or times.max() > scenario.duration_s + 1e-6):
+        raise RunDataError(
+            f"{where}: periods end at {times.min():g}..{times.max():g} s, not every "
+            f"detectors.period_s = {period:g} s within duration_s = {scenario.duration_s:g} "
+            "(was scenario.toml edited after the run?)"
+        )
+
+
 def default_estimate_dir(run_dir: Path, method: str) -> Path:
     return run_dir / f"estimate-{method}"
 
@@ -190,8 +216,9 @@ def estimate_run(
     ``force`` (see :func:`kept_result` for keeping one of the same settings).
     """
     base = estimate_scenario(run_dir, method, overrides)
-    traj = pd.read_parquet(run_dir / "trajectories.parquet")
-    det = pd.read_parquet(run_dir / "detectors.parquet")
+    traj = read_table(run_dir / "trajectories.parquet")
+    det = read_table(run_dir / "detectors.parquet")
+    check_detectors_match(base, det, run_dir)
     out = default_estimate_dir(run_dir, method) if out is None else out
     claim_output(out, "estimate", replace=force)  # before the estimation runs
     wall0 = time.perf_counter()

@@ -49,3 +49,93 @@ def test_hostile_input_exit_2_one_line_nothing_changed(
     assert message in err, err
     assert len(err.strip().splitlines()) == 1, err
     assert _snapshot(tmp_path) == before
+
+
+# --------------------------------------------------------------------------- corrupt runs
+
+
+def _corrupt(run: Path, how: str) -> None:
+    import pandas as pd
+
+    if how == "metrics-invalid":
+        (run / "metrics.json").write_text("{not json", encoding="utf-8")
+    elif how == "metrics-list":
+        (run / "metrics.json").write_text("[1, 2]\n", encoding="utf-8")
+    elif how == "detectors-column":
+        det = pd.read_parquet(run / "detectors.parquet").drop(columns=["occupancy_pct"])
+        det.to_parquet(run / "detectors.parquet", index=False)
+    elif how == "trajectories-garbage":
+        (run / "trajectories.parquet").write_bytes(b"PAR1 not really")
+    elif how == "estimates-column":
+        est = pd.read_parquet(run / "estimates.parquet").drop(columns=["density_veh_km"])
+        est.to_parquet(run / "estimates.parquet", index=False)
+    elif how.startswith("scenario:"):
+        key, value = how.split(":", 1)[1].split("=")
+        section, field = key.split(".")
+        text = (run / "scenario.toml").read_text("utf-8")
+        head, sep, tail = text.partition(f"[{section}]\n")
+        lines = tail.splitlines(keepends=True)
+        lines = [f"{field} = {value}\n" if ln.startswith(f"{field} =") else ln for ln in lines]
+        (run / "scenario.toml").write_text(head + sep + "".join(lines), encoding="utf-8")
+
+
+CORRUPT = [
+    ("metrics-invalid", ["plot", "RUN"], "RUN/metrics.json: not valid JSON (JSONDecodeError)"),
+    ("metrics-list", ["plot", "RUN"], "RUN/metrics.json: expected a JSON object, found list"),
+    (
+        "detectors-column",
+        ["estimate", "RUN", "--method", "open-loop"],
+        "RUN/detectors.parquet: missing column 'occupancy_pct' (not a jadsumo run table)",
+    ),
+    ("detectors-column", ["plot", "RUN"], "RUN/detectors.parquet: missing column 'occupancy_pct'"),
+    ("trajectories-garbage", ["plot", "RUN"], "RUN/trajectories.parquet: not a readable Parquet"),
+    ("trajectories-garbage", ["estimate", "RUN"], "RUN/trajectories.parquet: not a readable"),
+    ("estimates-column", ["plot", "RUN"], "RUN/estimates.parquet: missing column 'density_veh_km'"),
+    (
+        "scenario:detectors.spacing_m=1000.0",
+        ["estimate", "RUN"],
+        "RUN/scenario.toml does not match RUN/detectors.parquet: 11 loops in the scenario, 21 in",
+    ),
+    (
+        "scenario:detectors.period_s=120.0",
+        ["estimate", "RUN"],
+        "does not match RUN/detectors.parquet: periods end at 60..300 s, not every "
+        "detectors.period_s = 120 s",
+    ),
+    ("scenario:detectors.spacing_m=1000.0", ["plot", "RUN"], "RUN/scenario.toml does not match"),
+]
+
+
+@pytest.fixture(scope="module")
+def real_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("real") / "RUN"
+    argv = ["run", "ci-breakdown", "--out", str(out), "--set", "duration_s=300.0", "--no-progress"]
+    assert main(argv) == 0
+    return out
+
+
+@pytest.mark.sumo
+@pytest.mark.parametrize(
+    ("how", "argv", "message"), CORRUPT, ids=[f"{h} {a[0]}" for h, a, _ in CORRUPT]
+)
+def test_a_corrupt_run_directory_is_one_line_naming_the_file(
+    how: str,
+    argv: list[str],
+    message: str,
+    real_run: Path,
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    import shutil
+
+    shutil.copytree(real_run, tmp_path / "RUN")
+    monkeypatch.chdir(tmp_path)
+    _corrupt(tmp_path / "RUN", how)
+    before = _snapshot(tmp_path)
+    code = main(argv)
+    err = capsys.readouterr().err
+    assert code == 2, err
+    assert message in err, err
+    assert len(err.strip().splitlines()) == 1, err
+    assert _snapshot(tmp_path) == before
