@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import signal
 import sys
 from collections.abc import Sequence
@@ -20,6 +21,7 @@ from jadsumo.cli.parser import EXIT_BAD_INPUT, EXIT_FAIL, EXIT_INTERRUPTED, EXIT
 from jadsumo.rundir import OutputRefused, RunDataError
 from jadsumo.scenario.errors import ScenarioError
 from jadsumo.scenario.loading import load_scenario
+from jadsumo.scenario.schema import Scenario
 
 EXIT_TERMINATED = 143  # 128 + SIGTERM, as shells report it
 
@@ -197,6 +199,15 @@ def cmd_net(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _with(base: Scenario, overrides: dict[str, Any], option: str) -> Scenario:
+    """``base`` with ``overrides``; a scenario they make invalid is the option's fault
+    (:class:`BadInput` naming ``option`` and what the scenario requires)."""
+    try:
+        return base.replace(overrides)
+    except ScenarioError as exc:
+        raise BadInput(f"{option}: does not fit the scenario: {exc}") from None
+
+
 def cmd_bench(args: argparse.Namespace) -> int:
     from jadsumo.experiments.bench import format_report, run_bench
 
@@ -206,13 +217,24 @@ def cmd_bench(args: argparse.Namespace) -> int:
         raise BadInput(f"--steps {args.steps!r}: expected comma-separated numbers") from None
     if args.repeat < 1:
         raise BadInput(f"--repeat {args.repeat}: must be >= 1")
-    if args.duration <= 0:
-        raise BadInput(f"--duration {args.duration}: must be > 0")
+    if not (args.duration > 0 and math.isfinite(args.duration)):
+        raise BadInput(f"--duration {args.duration}: must be a finite number > 0")
     if args.sweep < 0:
         raise BadInput(f"--sweep {args.sweep}: must be >= 0")
-    if args.sweep_duration is not None and args.sweep_duration <= 0:
-        raise BadInput(f"--sweep-duration {args.sweep_duration}: must be > 0")
+    sweep_s = args.sweep_duration
+    if sweep_s is not None and not (sweep_s > 0 and math.isfinite(sweep_s)):
+        raise BadInput(f"--sweep-duration {sweep_s}: must be a finite number > 0")
     base = load_scenario(args.scenario, args.overrides)
+    # every scenario the benchmark will build, checked before the first timing
+    for step in steps:
+        _with(base, {"driver.step_s": step}, f"--steps {step:g}")
+        _with(
+            base,
+            {"driver.step_s": step, "duration_s": args.duration},
+            f"--duration {args.duration:g}",
+        )
+    if args.sweep:
+        _with(base, {"duration_s": sweep_s or base.duration_s}, f"--sweep-duration {sweep_s}")
     report = run_bench(
         base, steps, args.duration, args.repeat, args.sweep, args.sweep_duration or base.duration_s
     )

@@ -156,12 +156,15 @@ def replay(
         raise ReplayError(f"--from {t_from:g}: must be in [0, --until = {until:g})")
     if not speed > 0:
         raise ReplayError(f"--speed {speed:g}: must be > 0")
+    try:
+        short = scenario.replace({"duration_s": until})
+    except ScenarioError as exc:  # e.g. not a whole number of loop periods
+        raise ReplayError(f"--until {until:g}: does not fit the scenario: {exc}") from None
     if not os.environ.get("DISPLAY"):
         raise ReplayError(
             "replay: sumo-gui needs a display and DISPLAY is not set (run under X, or e.g. "
             "`xvfb-run -a jadsumo replay ...` for a headless screenshot)"
         )
-    short = scenario.replace({"duration_s": until})
     # SUMO's input is regenerated from the (validated) scenario into a private temporary
     # folder, never read from the run's net/: a run directory someone sent you cannot choose
     # what SUMO loads or where it writes (e.g. a detector's file= attribute)

@@ -25,6 +25,16 @@ HOSTILE = [
     (["estimate", "fake", "--set", "driver.T_s=1.5"], "--set driver.T_s: cannot change"),
     (["estimate", "fake", "--set", "jad.p_ep_m=9000.0"], "--set jad.p_ep_m: cannot change"),
     (["estimate", "fake", "--set", "seed=3"], "--set seed: cannot change"),
+    # an option that makes the scenario invalid is named, not the field it upsets
+    (
+        ["replay", "fake", "--until", "30"],
+        "--until 30: does not fit the scenario: detectors.period_s = 60.0",
+    ),
+    (["bench", "--duration", "30"], "--duration 30: does not fit the scenario: detectors.period_s"),
+    (["bench", "--duration", "nan"], "--duration nan: must be a finite number > 0"),
+    (["bench", "--sweep-duration", "nan"], "--sweep-duration nan: must be a finite number > 0"),
+    (["bench", "--sweep-duration", "-1"], "--sweep-duration -1.0: must be a finite number > 0"),
+    (["bench", "--steps", "0.013"], "--steps 0.013: does not fit the scenario: "),
 ]
 
 
