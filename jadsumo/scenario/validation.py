@@ -1,13 +1,14 @@
 """Validation of a built scenario: every field's range and the cross-field rules.
 
-:func:`validate` raises a :class:`~jadsumo.scenario.loading.ScenarioError` on the first problem, its
-message naming the field, the value and what is allowed (``"<field> = <value>: <allowed>"``).
-The cross-field rules tie the grids together: the run, the loops' period, the CTM step, the
-control step and the trajectory period are whole multiples of the truth step ``driver.step_s``
-(:func:`is_multiple`); loops sit on CTM cell boundaries; the EKF's free-flow speed bounds keep
-the CFL condition ``v_fr·ctm.step_s <= ctm.cell_m``. :func:`jadsumo.scenario.loading.load_scenario`
-calls
-it on every scenario it builds.
+:func:`validate` raises a :class:`~jadsumo.scenario.errors.ScenarioError` on the first problem,
+its message naming the field, the value and what is allowed (``"<field> = <value>: <allowed>"``).
+It runs one validator per section, in a fixed order, each with the cross-field rules of its
+section. The cross-field rules tie the grids together: the run, the loops' period, the CTM
+step, the control step and the trajectory period are whole multiples of the truth step
+``driver.step_s`` (:func:`is_multiple`); loops sit on CTM cell boundaries; the EKF's free-flow
+speed bounds keep the CFL condition ``v_fr·ctm.step_s <= ctm.cell_m``.
+:func:`jadsumo.scenario.schema.build_scenario` calls it on every scenario it builds (so every
+scenario :func:`jadsumo.scenario.loading.load_scenario` returns is validated).
 
 Units are those of the field names (SI unless a name says veh/km, veh/h or percent).
 """
@@ -89,13 +90,35 @@ def _validate_driver_changes(s: Scenario) -> None:
 
 
 def validate(s: Scenario) -> None:
-    """Check every field and the cross-field rules; raise :class:`ScenarioError` on the first."""
+    """Check every field and the cross-field rules; raise :class:`ScenarioError` on the first.
+
+    The sections are checked in this order, each validator in its own field order; a
+    section's cross-field rules are checked with it (so the first problem reported is the
+    same whatever else is wrong).
+    """
+    _validate_top_level(s)
+    _validate_road(s)
+    _validate_demand(s)
+    _validate_driver(s)
+    _validate_detectors(s)
+    _validate_loop_fault(s)
+    _validate_ctm(s)
+    _validate_estimation(s)
+    _validate_jad(s)
+    _validate_output(s)
+
+
+def _validate_top_level(s: Scenario) -> None:
+    """``name``, ``seed`` and ``duration_s``."""
     if not _NAME_RE.match(s.name):
         _fail("name", s.name, "must be a non-empty file name of letters, digits, '.', '_', '-'")
     if not 0 <= s.seed < 2**31:
         _fail("seed", s.seed, "must be in [0, 2147483647]")
     _positive("duration_s", s.duration_s, 86400.0)
 
+
+def _validate_road(s: Scenario) -> None:
+    """``[road]``: the length, the sag inside the road, the grades."""
     r = s.road
     _positive("road.length_m", r.length_m, 100_000.0)
     if not 0.0 < r.sag_begin_m < r.length_m:
@@ -111,6 +134,9 @@ def validate(s: Scenario) -> None:
         if not -0.1 <= g <= 0.1:
             _fail(f"road.{name}", g, "must be a fraction in [-0.1, 0.1] (0.03 means +3 %)")
 
+
+def _validate_demand(s: Scenario) -> None:
+    """``[demand]``: parallel lists, times from 0 strictly increasing, flows in [0, 3600]."""
     d = s.demand
     if len(d.time_s) != len(d.flow_veh_h):
         _fail(
@@ -128,6 +154,10 @@ def validate(s: Scenario) -> None:
     for i, q in enumerate(d.flow_veh_h):
         _nonneg(f"demand.flow_veh_h[{i}]", q, 3600.0)
 
+
+def _validate_driver(s: Scenario) -> None:
+    """``[driver]``: the IDM+ parameters and the truth step, ``duration_s`` a whole number
+    of truth steps, then the mid-run changes (:func:`_validate_driver_changes`)."""
     dr = s.driver
     _positive("driver.v_des_mps", dr.v_des_mps, 40.0)
     _positive("driver.alpha_mps2", dr.alpha_mps2, 10.0)
@@ -139,11 +169,14 @@ def validate(s: Scenario) -> None:
     _nonneg("driver.theta_mps2", dr.theta_mps2, 20.0)
     _nonneg("driver.lambda_per_s", dr.lambda_per_s, 1.0)
     _positive("driver.step_s", dr.step_s, 1.0)
-    dt = dr.step_s
-    _multiple("duration_s", s.duration_s, "driver.step_s", dt)
+    _multiple("duration_s", s.duration_s, "driver.step_s", dr.step_s)
     _validate_driver_changes(s)
 
-    det = s.detectors
+
+def _validate_detectors(s: Scenario) -> None:
+    """``[detectors]``: loops dividing the road, a period on the truth and the CTM steps,
+    noise levels, an entrance loop that inserted vehicles cross."""
+    r, dr, det = s.road, s.driver, s.detectors
     _positive("detectors.spacing_m", det.spacing_m, r.length_m)
     if not is_multiple(r.length_m, det.spacing_m):
         _fail(
@@ -152,7 +185,7 @@ def validate(s: Scenario) -> None:
             f"must divide road.length_m = {r.length_m:g} into whole intervals",
         )
     _positive("detectors.period_s", det.period_s, s.duration_s)
-    _multiple("detectors.period_s", det.period_s, "driver.step_s", dt)
+    _multiple("detectors.period_s", det.period_s, "driver.step_s", dr.step_s)
     _multiple("detectors.period_s", det.period_s, "ctm.step_s", s.ctm.step_s)
     _nonneg("detectors.flow_noise_sd_veh_h", det.flow_noise_sd_veh_h, 3600.0)
     _nonneg("detectors.occupancy_noise_sd_pct", det.occupancy_noise_sd_pct, 100.0)
@@ -164,34 +197,45 @@ def validate(s: Scenario) -> None:
             f"{det.spacing_m / 2:g}) so that inserted vehicles cross the entrance loop",
         )
 
-    if det.fault != "none":
-        loops = set(s.loop_positions_m)
-        for i, x in enumerate(det.fault_loops_m):
-            if x not in loops:
-                _fail(
-                    f"detectors.fault_loops_m[{i}]",
-                    x,
-                    f"must be a loop position (multiples of detectors.spacing_m = "
-                    f"{det.spacing_m:g} in [0, {r.length_m:g}])",
-                )
-        if not det.fault_loops_m:
-            _fail("detectors.fault_loops_m", [], "must name at least one loop when fault is set")
-        if not 0.0 <= det.fault_from_s < det.fault_until_s <= s.duration_s:
-            _fail(
-                "detectors.fault_until_s",
-                det.fault_until_s,
-                f"need 0 <= detectors.fault_from_s ({det.fault_from_s:g}) < fault_until_s <= "
-                f"duration_s ({s.duration_s:g})",
-            )
 
-    c = s.ctm
+def _validate_loop_fault(s: Scenario) -> None:
+    """A set ``detectors.fault``: at least one faulty loop, each a loop position, and a fault
+    window inside the run."""
+    det = s.detectors
+    if det.fault == "none":
+        return
+    loops = set(s.loop_positions_m)
+    for i, x in enumerate(det.fault_loops_m):
+        if x not in loops:
+            _fail(
+                f"detectors.fault_loops_m[{i}]",
+                x,
+                f"must be a loop position (multiples of detectors.spacing_m = "
+                f"{det.spacing_m:g} in [0, {s.road.length_m:g}])",
+            )
+    if not det.fault_loops_m:
+        _fail("detectors.fault_loops_m", [], "must name at least one loop when fault is set")
+    if not 0.0 <= det.fault_from_s < det.fault_until_s <= s.duration_s:
+        _fail(
+            "detectors.fault_until_s",
+            det.fault_until_s,
+            f"need 0 <= detectors.fault_from_s ({det.fault_from_s:g}) < fault_until_s <= "
+            f"duration_s ({s.duration_s:g})",
+        )
+
+
+def _validate_ctm(s: Scenario) -> None:
+    """``[ctm]``'s grid: cells tiling the road with the loops on cell boundaries, a step of at
+    most the loop period on the truth step, the sag cells from a cell boundary, the jam
+    density. (The FD's initial values are checked against ``[estimation]``'s bounds.)"""
+    r, det, c = s.road, s.detectors, s.ctm
     _positive("ctm.cell_m", c.cell_m, r.length_m)
     if not is_multiple(r.length_m, c.cell_m):
         _fail("ctm.cell_m", c.cell_m, f"cells must tile road.length_m = {r.length_m:g} exactly")
     # loops sit on cell boundaries
     _multiple("detectors.spacing_m", det.spacing_m, "ctm.cell_m", c.cell_m)
     _positive("ctm.step_s", c.step_s, det.period_s)
-    _multiple("ctm.step_s", c.step_s, "driver.step_s", dt)
+    _multiple("ctm.step_s", c.step_s, "driver.step_s", s.driver.step_s)
     if not 0.0 <= c.sag_cells_from_m < r.length_m or not (
         c.sag_cells_from_m == 0.0 or is_multiple(c.sag_cells_from_m, c.cell_m)
     ):
@@ -201,7 +245,13 @@ def validate(s: Scenario) -> None:
             f"must be a cell boundary (multiple of ctm.cell_m = {c.cell_m:g}) inside the road",
         )
     _positive("ctm.rho_jam_veh_km", c.rho_jam_veh_km, 500.0)
-    e = s.estimation
+
+
+def _validate_estimation(s: Scenario) -> None:
+    """``[estimation]``: the parameter bounds (the free-flow speed's keeping the CFL
+    condition ``v_fr·ctm.step_s <= ctm.cell_m``), the CTM's initial FD values inside them,
+    and positive noise levels."""
+    c, e = s.ctm, s.estimation
     v_hi = c.cell_m / c.step_s
     if e.v_fr_max_mps > v_hi + 1e-9:
         _fail(
@@ -250,30 +300,38 @@ def validate(s: Scenario) -> None:
     ):
         _positive(f"estimation.{name}", getattr(e, name))
 
+
+def _validate_jad(s: Scenario) -> None:
+    """``[jad]``: the AbV's departure inside the run, the jam section before the end point on
+    the road, the slow-in limits, a control step on the truth step, an AbV to control."""
     j = s.jad
     if not 0.0 <= j.abv_depart_s < (s.duration_s if j.abv else math.inf):
         _fail("jad.abv_depart_s", j.abv_depart_s, f"must be in [0, duration_s = {s.duration_s:g})")
     if not 0.0 <= j.p_jst_m < j.p_jen_m:
         _fail("jad.p_jst_m", j.p_jst_m, f"must be in [0, jad.p_jen_m = {j.p_jen_m:g})")
-    if not j.p_jen_m < j.p_ep_m < r.length_m:
+    if not j.p_jen_m < j.p_ep_m < s.road.length_m:
         _fail(
             "jad.p_ep_m",
             j.p_ep_m,
-            f"must be in (jad.p_jen_m = {j.p_jen_m:g}, road.length_m = {r.length_m:g})",
+            f"must be in (jad.p_jen_m = {j.p_jen_m:g}, road.length_m = {s.road.length_m:g})",
         )
     if not -10.0 <= j.a_si_min_mps2 < 0.0:
         _fail("jad.a_si_min_mps2", j.a_si_min_mps2, "must be in [-10, 0)")
     _positive("jad.a_si_max_mps2", j.a_si_max_mps2, 10.0)
-    _positive("jad.v_si_min_mps", j.v_si_min_mps, dr.v_des_mps)
-    _positive("jad.control_step_s", j.control_step_s, det.period_s)
-    _multiple("jad.control_step_s", j.control_step_s, "driver.step_s", dt)
+    _positive("jad.v_si_min_mps", j.v_si_min_mps, s.driver.v_des_mps)
+    _positive("jad.control_step_s", j.control_step_s, s.detectors.period_s)
+    _multiple("jad.control_step_s", j.control_step_s, "driver.step_s", s.driver.step_s)
     if j.enabled and not j.abv:
         _fail("jad.enabled", True, "needs jad.abv = true (there is no vehicle to control)")
     _positive("jad.horizon_s", j.horizon_s, 86400.0)
 
-    _positive("output.trajectory_period_s", s.output.trajectory_period_s, s.duration_s)
-    _multiple("output.trajectory_period_s", s.output.trajectory_period_s, "driver.step_s", dt)
-    w = s.output.att_window_s
+
+def _validate_output(s: Scenario) -> None:
+    """``[output]``: the trajectory period on the truth step, the ATT window inside the run."""
+    o = s.output
+    _positive("output.trajectory_period_s", o.trajectory_period_s, s.duration_s)
+    _multiple("output.trajectory_period_s", o.trajectory_period_s, "driver.step_s", s.driver.step_s)
+    w = o.att_window_s
     if w and not (len(w) == 2 and 0.0 <= w[0] < w[1] <= s.duration_s):
         _fail(
             "output.att_window_s",
