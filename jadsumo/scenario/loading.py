@@ -122,7 +122,7 @@ def load_scenario(
     return build_scenario(data)
 
 
-# --------------------------------------------------------------------------- typed build
+# --------------------------------------------------------------------------- comparing
 
 
 def first_difference(a: dict[str, Any], b: dict[str, Any], prefix: str = "") -> str | None:
