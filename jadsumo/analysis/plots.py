@@ -47,30 +47,55 @@ def time_space_diagram(
         fig = ax.get_figure()  # type: ignore[assignment]
     road = scenario.road
     v_top = scenario.driver.v_des_mps if v_max is None else v_max
-    norm = Normalize(vmin=0.0, vmax=v_top)
-    segments: list[np.ndarray] = []
-    colours: list[np.ndarray] = []
     if not traj.empty:
-        df = traj.sort_values(["vehicle", "t_s"], kind="stable")
-        vehicles = df["vehicle"].to_numpy()
-        keep_ids = pd.unique(vehicles)[::every_nth_vehicle]
-        df = df[df["vehicle"].isin(keep_ids)]
-        t = df["t_s"].to_numpy() / 60.0
-        x = df["pos_m"].to_numpy() / 1000.0
-        v = df["speed_mps"].to_numpy()
-        veh = df["vehicle"].to_numpy()
-        same = veh[1:] == veh[:-1]
-        pts = np.stack([t, x], axis=1)
-        seg = np.stack([pts[:-1], pts[1:]], axis=1)[same]
-        segments = [seg]
-        colours = [(v[:-1][same] + v[1:][same]) / 2]
-    if segments:
-        segs = np.concatenate(segments)  # (n, 2, 2) array: what LineCollection takes fastest
-        lc = LineCollection(segs, cmap="jet_r", norm=norm, linewidths=0.4)  # type: ignore[arg-type]
-        lc.set_array(np.concatenate(colours))
-        ax.add_collection(lc)
-        cb = fig.colorbar(lc, ax=ax, pad=0.01)
-        cb.set_label("speed [m/s]")
+        _draw_speed_segments(fig, ax, traj, every_nth_vehicle, Normalize(vmin=0.0, vmax=v_top))
+    _draw_sag_and_loops(ax, scenario, loop_pos_m)
+    _draw_driver_changes(ax, scenario)
+    tracks: list[tuple[pd.DataFrame | None, str, str]] = [
+        (traj, "-", "AbV"),
+        (twin_traj, "--", "AbV without JAD (twin)"),
+    ]
+    for tdf, style, label in tracks:
+        if tdf is not None and "is_abv" in tdf and tdf["is_abv"].any():
+            a = tdf[tdf["is_abv"]].sort_values("t_s")
+            ax.plot(a.t_s / 60, a.pos_m / 1000, style, color="magenta", lw=1.8, label=label)
+    if predictions is not None and not predictions.empty:
+        _draw_predictions(ax, predictions, scenario.jad.p_ep_m)
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(loc="lower right", fontsize=8)
+    ax.set_xlim(0, scenario.duration_s / 60)
+    ax.set_ylim(0, road.length_m / 1000)
+    ax.set_xlabel("time [min]")
+    ax.set_ylabel("position [km]")
+    ax.set_title(f"{scenario.name}: time-space diagram (loops as thin lines, sag shaded)")
+    return fig
+
+
+def _draw_speed_segments(
+    fig: Figure, ax: Axes, traj: pd.DataFrame, every_nth_vehicle: int, norm: Normalize
+) -> None:
+    """Every vehicle's track as line segments coloured by their mean speed, with a colour bar."""
+    df = traj.sort_values(["vehicle", "t_s"], kind="stable")
+    keep_ids = pd.unique(df["vehicle"].to_numpy())[::every_nth_vehicle]
+    df = df[df["vehicle"].isin(keep_ids)]
+    t = df["t_s"].to_numpy() / 60.0
+    x = df["pos_m"].to_numpy() / 1000.0
+    v = df["speed_mps"].to_numpy()
+    veh = df["vehicle"].to_numpy()
+    same = veh[1:] == veh[:-1]
+    pts = np.stack([t, x], axis=1)
+    # (n, 2, 2) array: what LineCollection takes fastest
+    segs = np.stack([pts[:-1], pts[1:]], axis=1)[same]
+    lc = LineCollection(segs, cmap="jet_r", norm=norm, linewidths=0.4)
+    lc.set_array((v[:-1][same] + v[1:][same]) / 2)
+    ax.add_collection(lc)
+    cb = fig.colorbar(lc, ax=ax, pad=0.01)
+    cb.set_label("speed [m/s]")
+
+
+def _draw_sag_and_loops(ax: Axes, scenario: Scenario, loop_pos_m: np.ndarray | None) -> None:
+    """The sag shaded and labelled; the loops (if given) as thin horizontal lines."""
+    road = scenario.road
     ax.axhspan(road.sag_begin_m / 1000, road.sag_end_m / 1000, color="0.5", alpha=0.25, lw=0)
     ax.text(
         0.005,
@@ -83,7 +108,11 @@ def time_space_diagram(
     if loop_pos_m is not None:
         for p in np.asarray(loop_pos_m, dtype=float):
             ax.axhline(p / 1000, color="k", lw=0.3, alpha=0.5)
-    d = scenario.driver  # traffic characteristics changing mid-run (e.g. rain): a dashed line
+
+
+def _draw_driver_changes(ax: Axes, scenario: Scenario) -> None:
+    """Traffic characteristics changing mid-run (e.g. rain): a dashed line, labelled."""
+    d = scenario.driver
     T_old, v_old = d.T_s, d.v_des_mps
     for t_c, T_new, v_new in zip(d.change_at_s, d.T_after_s, d.v_des_after_mps, strict=True):
         ax.axvline(t_c / 60, color="k", lw=0.8, ls="--")
@@ -99,41 +128,28 @@ def time_space_diagram(
             bbox={"facecolor": "white", "alpha": 0.8, "lw": 0, "pad": 1},
         )
         T_old, v_old = T_new, v_new
-    tracks: list[tuple[pd.DataFrame | None, str, str]] = [
-        (traj, "-", "AbV"),
-        (twin_traj, "--", "AbV without JAD (twin)"),
-    ]
-    for tdf, style, label in tracks:
-        if tdf is not None and "is_abv" in tdf and tdf["is_abv"].any():
-            a = tdf[tdf["is_abv"]].sort_values("t_s")
-            ax.plot(a.t_s / 60, a.pos_m / 1000, style, color="magenta", lw=1.8, label=label)
-    if predictions is not None and not predictions.empty:
-        ax.plot(
-            predictions.t_s / 60,
-            predictions.shadow_pos_m / 1000,
-            ".",
-            color="k",
-            ms=4,
-            label="shadow (carried)",
-        )
-        ok = predictions.t_ep_s.notna()
-        ax.plot(
-            predictions.t_ep_s[ok] / 60,
-            np.full(int(ok.sum()), scenario.jad.p_ep_m / 1000),
-            "x",
-            color="k",
-            ms=6,
-            label="predicted end point (t_ep, p_ep)",
-        )
-        ax.axhline(scenario.jad.p_ep_m / 1000, color="magenta", lw=0.6, ls=":")
-    if ax.get_legend_handles_labels()[0]:
-        ax.legend(loc="lower right", fontsize=8)
-    ax.set_xlim(0, scenario.duration_s / 60)
-    ax.set_ylim(0, road.length_m / 1000)
-    ax.set_xlabel("time [min]")
-    ax.set_ylabel("position [km]")
-    ax.set_title(f"{scenario.name}: time-space diagram (loops as thin lines, sag shaded)")
-    return fig
+
+
+def _draw_predictions(ax: Axes, predictions: pd.DataFrame, p_ep_m: float) -> None:
+    """A JAD run's carried shadow positions and predicted absorbing end points (t_ep at p_ep)."""
+    ax.plot(
+        predictions.t_s / 60,
+        predictions.shadow_pos_m / 1000,
+        ".",
+        color="k",
+        ms=4,
+        label="shadow (carried)",
+    )
+    ok = predictions.t_ep_s.notna()
+    ax.plot(
+        predictions.t_ep_s[ok] / 60,
+        np.full(int(ok.sum()), p_ep_m / 1000),
+        "x",
+        color="k",
+        ms=6,
+        label="predicted end point (t_ep, p_ep)",
+    )
+    ax.axhline(p_ep_m / 1000, color="magenta", lw=0.6, ls=":")
 
 
 def loop_speed_heatmap(detectors: pd.DataFrame, scenario: Scenario) -> Figure:
