@@ -57,13 +57,26 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The whole argparse tree: the global options and one sub-parser per command."""
     ap = _Parser(
         prog="jadsumo",
         description="SUMO co-simulation of jam-absorption driving with data assimilation.",
     )
     ap.add_argument("--version", action="version", version=f"jadsumo {__version__}")
     sub = ap.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    _add_run(sub)
+    _add_plot(sub)
+    _add_estimate(sub)
+    _add_paper(sub)
+    _add_sweep(sub)
+    _add_replay(sub)
+    _add_net(sub)
+    _add_bench(sub)
+    return ap
 
+
+def _add_run(sub: argparse._SubParsersAction[_Parser]) -> None:
+    """The run sub-command: one run of a scenario into a run directory."""
     p = sub.add_parser("run", help="one run of a scenario into a run directory")
     _add_scenario_args(p)
     p.add_argument(
@@ -80,9 +93,15 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
+
+def _add_plot(sub: argparse._SubParsersAction[_Parser]) -> None:
+    """The plot sub-command: a finished run's figures."""
     p = sub.add_parser("plot", help="figures of a finished run, PNGs into RUN_DIR")
     p.add_argument("run_dir", type=Path)
 
+
+def _add_estimate(sub: argparse._SubParsersAction[_Parser]) -> None:
+    """The estimate sub-command: the estimation again on a finished run."""
     p = sub.add_parser("estimate", help="re-run only the estimation on a finished run")
     p.add_argument("run_dir", type=Path)
     p.add_argument("--method", choices=["ekf", "open-loop"], default="ekf")
@@ -95,6 +114,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _add_scenario_args(p, positional=False)
 
+
+def _add_paper(sub: argparse._SubParsersAction[_Parser]) -> None:
+    """The paper sub-command: the paper's experiment set."""
     p = sub.add_parser("paper", help="the paper's experiment set, in parallel")
     p.add_argument("--out", type=Path, default=Path("runs/paper"), help="default: %(default)s")
     _add_executor_args(p)
@@ -112,11 +134,17 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _add_scenario_args(p, positional=False)
 
+
+def _add_sweep(sub: argparse._SubParsersAction[_Parser]) -> None:
+    """The sweep sub-command: a grid of scenarios."""
     p = sub.add_parser("sweep", help="any grid of scenarios (GRID.toml), in parallel, resumable")
     p.add_argument("grid", type=Path, help="the grid file (see README: Sweeps)")
     p.add_argument("--out", type=Path, help="default: runs/<GRID file name>")
     _add_executor_args(p)
 
+
+def _add_replay(sub: argparse._SubParsersAction[_Parser]) -> None:
+    """The replay sub-command: a run again in sumo-gui."""
     p = sub.add_parser("replay", help="the run again, exactly, in sumo-gui")
     p.add_argument("run_dir", type=Path)
     p.add_argument("--from", dest="t_from", type=float, default=0.0, help="fast-forward to T s")
@@ -124,6 +152,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--speed", type=float, default=1.0, help="times real time (default: 1)")
     p.add_argument("--screenshot", type=Path, help="save a PNG of the view at --until, then quit")
 
+
+def _add_net(sub: argparse._SubParsersAction[_Parser]) -> None:
+    """The net sub-command: the SUMO network."""
     p = sub.add_parser("net", help="regenerate the SUMO network (sumo_net/)")
     p.add_argument("--scenario", default="default", help="scenario file or preset")
     p.add_argument(
@@ -141,6 +172,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _add_scenario_args(p, positional=False)
 
+
+def _add_bench(sub: argparse._SubParsersAction[_Parser]) -> None:
+    """The bench sub-command: the truth generator against plain SUMO."""
     p = sub.add_parser("bench", help="jadsumo's truth generator vs plain SUMO, side by side")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--repeat", type=int, default=3, help="repetitions (default: %(default)s)")
@@ -166,4 +200,3 @@ def build_parser() -> argparse.ArgumentParser:
         help="simulated seconds of each sweep run (default: the scenario's duration_s)",
     )
     _add_scenario_args(p, positional=False)
-    return ap
