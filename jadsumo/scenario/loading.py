@@ -80,6 +80,10 @@ def parse_override(text: str) -> tuple[str, Any]:
     """Parse ``section.key=value`` (value in TOML syntax; bare words are strings)."""
     if "=" not in text:
         raise ScenarioError(f"--set {text!r}: expected section.key=value")
+    if any(c in text for c in "\n\r\x00"):
+        raise ScenarioError(
+            f"--set {text!r}: holds a line break or NUL; give one section.key=value per --set"
+        )
     key, raw = (s.strip() for s in text.split("=", 1))
     try:
         value = tomllib.loads(f"v = {raw}")["v"]
@@ -107,6 +111,11 @@ def load_scenario(
     if str(source).endswith(".toml") or path.exists():
         if not path.is_file():
             raise ScenarioError(f"scenario: file {str(path)!r} does not exist")
+        if path.suffix != ".toml":
+            raise ScenarioError(
+                f"scenario: {str(path)!r} is not a scenario file; jadsumo expects a TOML "
+                f"scenario (*.toml) or a preset name ({', '.join(list_presets())})"
+            )
         try:
             text = path.read_text("utf-8")
         except (OSError, UnicodeDecodeError) as exc:

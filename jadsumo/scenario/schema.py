@@ -249,6 +249,12 @@ def _coerce(path: str, value: Any, tp: Any) -> Any:
         allowed = get_args(tp)
         if value not in allowed:
             choices = ", ".join(repr(a) for a in allowed)
+            if not isinstance(value, str) and all(isinstance(a, str) for a in allowed):
+                hint = str(value).lower() if str(value).lower() in allowed else allowed[0]
+                raise ScenarioError(  # e.g. nan, inf or true read as TOML values, not names
+                    f"{path}: expected one of {choices} (a string), got the "
+                    f"{type(value).__name__} {value!r}; quote it, e.g. {path}='{hint}'"
+                )
             raise ScenarioError(f"{path}: {value!r} is not allowed; choose one of {choices}")
         return value
     if origin is tuple:

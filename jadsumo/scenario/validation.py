@@ -28,7 +28,11 @@ if TYPE_CHECKING:
 __all__ = ["is_multiple", "validate"]
 
 
-_NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
+_NAME_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*")
+MAX_NAME_CHARS = 120
+"""The longest name: a directory's, whose temporary sibling ``.<name>.tmp-<pid>`` must fit."""
+SUMO_TIME_RESOLUTION_S = 0.001
+"""SUMO counts time in whole milliseconds: its step must be a multiple of this."""
 
 
 def _fail(path: str, value: Any, allowed: str) -> typing.NoReturn:
@@ -110,8 +114,14 @@ def validate(s: Scenario) -> None:
 
 def _validate_top_level(s: Scenario) -> None:
     """``name``, ``seed`` and ``duration_s``."""
-    if not _NAME_RE.match(s.name):
+    if not _NAME_RE.fullmatch(s.name):
         _fail("name", s.name, "must be a non-empty file name of letters, digits, '.', '_', '-'")
+    if len(s.name) > MAX_NAME_CHARS:
+        _fail(
+            "name",
+            f"{s.name[:20]}...",
+            f"must be at most {MAX_NAME_CHARS} characters, has {len(s.name)}",
+        )
     if not 0 <= s.seed < 2**31:
         _fail("seed", s.seed, "must be in [0, 2147483647]")
     _positive("duration_s", s.duration_s, 86400.0)
@@ -169,6 +179,13 @@ def _validate_driver(s: Scenario) -> None:
     _nonneg("driver.theta_mps2", dr.theta_mps2, 20.0)
     _nonneg("driver.lambda_per_s", dr.lambda_per_s, 1.0)
     _positive("driver.step_s", dr.step_s, 1.0)
+    if not is_multiple(dr.step_s, SUMO_TIME_RESOLUTION_S):
+        _fail(
+            "driver.step_s",
+            dr.step_s,
+            f"must be a multiple of {SUMO_TIME_RESOLUTION_S:g} s (SUMO's time resolution) "
+            "in [0.001, 1]",
+        )
     _multiple("duration_s", s.duration_s, "driver.step_s", dr.step_s)
     _validate_driver_changes(s)
 
@@ -288,17 +305,19 @@ def _validate_estimation(s: Scenario) -> None:
                 f"must be in [estimation.rho_cr_min_veh_km, estimation.rho_cr_max_veh_km] = "
                 f"[{e.rho_cr_min_veh_km:g}, {e.rho_cr_max_veh_km:g}]",
             )
-    for name in (
-        "flow_sd_veh_h",
-        "occupancy_sd_pct",
-        "density_process_sd_veh_km",
-        "v_fr_walk_sd_mps",
-        "rho_cr_walk_sd_veh_km",
-        "density_init_sd_veh_km",
-        "v_fr_init_sd_mps",
-        "rho_cr_init_sd_veh_km",
-    ):
-        _positive(f"estimation.{name}", getattr(e, name))
+    # noise levels up to their quantity's scale (a larger sd means nothing and overflows)
+    upper = {
+        "flow_sd_veh_h": 3600.0,
+        "occupancy_sd_pct": 100.0,
+        "density_process_sd_veh_km": c.rho_jam_veh_km,
+        "v_fr_walk_sd_mps": 10.0,
+        "rho_cr_walk_sd_veh_km": c.rho_jam_veh_km,
+        "density_init_sd_veh_km": c.rho_jam_veh_km,
+        "v_fr_init_sd_mps": 10.0,
+        "rho_cr_init_sd_veh_km": c.rho_jam_veh_km,
+    }
+    for name, hi in upper.items():
+        _positive(f"estimation.{name}", getattr(e, name), hi)
 
 
 def _validate_jad(s: Scenario) -> None:

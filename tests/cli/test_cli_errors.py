@@ -95,7 +95,7 @@ BAD = [
     (["estimate", "fake", "--method", "ukf"], "argument --method: invalid choice: 'ukf'"),
     (
         ["estimate", "fake", "--set", "estimation.flow_sd_veh_h=-5"],
-        "estimation.flow_sd_veh_h = -5.0: must be > 0",
+        "estimation.flow_sd_veh_h = -5.0: must be in (0, 3600]",
     ),
     (["replay", "nowhere"], "RUN_DIR 'nowhere': not a directory"),
     (["replay", "broken"], "RUN_DIR 'broken': broken/scenario.toml: malformed TOML"),
@@ -145,7 +145,7 @@ BAD = [
     (["paper", "--sensitivity", "huge"], "argument --sensitivity: invalid choice: 'huge'"),
     (["net", "--set", "road.sag_end_m=20000"], "road.sag_end_m = 20000.0"),
     (["bench", "--repeat", "0"], "--repeat 0: must be >= 1"),
-    (["bench", "--duration", "0"], "--duration 0.0: must be > 0"),
+    (["bench", "--duration", "0"], "--duration 0.0: must be a finite number > 0"),
     (["bench", "--steps", "a,b"], "--steps 'a,b': expected comma-separated numbers"),
     ([], "the following arguments are required: command"),
     (["frobnicate"], "argument command: invalid choice: 'frobnicate'"),

@@ -35,6 +35,46 @@ HOSTILE = [
     (["bench", "--sweep-duration", "nan"], "--sweep-duration nan: must be a finite number > 0"),
     (["bench", "--sweep-duration", "-1"], "--sweep-duration -1.0: must be a finite number > 0"),
     (["bench", "--steps", "0.013"], "--steps 0.013: does not fit the scenario: "),
+    # values the file system, SUMO or float arithmetic cannot take
+    (
+        ["run", "--set", "driver.step_s=0.0025"],
+        "driver.step_s = 0.0025: must be a multiple of "
+        "0.001 s (SUMO's time resolution) in [0.001, 1]",
+    ),
+    (["run", "--set", "driver.step_s=1e-300"], "driver.step_s = 1e-300: must be a multiple of"),
+    (
+        ["run", "--set", "estimation.flow_sd_veh_h=1e300"],
+        "flow_sd_veh_h = 1e+300: must be in (0, 3600]",
+    ),
+    (
+        ["run", "--set", "estimation.density_init_sd_veh_km=1e200"],
+        "density_init_sd_veh_km = 1e+200: must be in (0, 142.9]",
+    ),
+    (["run", "--set", "estimation.v_fr_init_sd_mps=inf"], "expected a finite number, got inf"),
+    (
+        ["run", "--set", "name='" + "a" * 250 + "'"],
+        "name = 'aaaaaaaaaaaaaaaaaaaa...': must be at most 120 characters, has 250",
+    ),
+    (["run", "newline_name.toml"], "name = 'a\\nb': must be a non-empty file name"),
+    (["run", "--set", "name='../up'"], "name = '../up': must be a non-empty file name"),
+    (["run", "--set", "name='a/b'"], "name = 'a/b': must be a non-empty file name"),
+    (["run", "--set", "name='.'"], "name = '.': must be a non-empty file name"),
+    (["run", "--set", "name='..'"], "name = '..': must be a non-empty file name"),
+    # --set values and files that are not what they look like
+    (["run", "--set", "seed=2\nduration_s=60.0"], "holds a line break or NUL; give one"),
+    (
+        ["run", "--set", "detectors.fault=nan"],
+        "detectors.fault: expected one of 'none', "
+        "'dropout', 'nan', 'stuck' (a string), got the float nan; quote it, e.g. "
+        "detectors.fault='nan'",
+    ),
+    (
+        ["run", "sag.net.xml"],
+        "scenario: 'sag.net.xml' is not a scenario file; jadsumo expects "
+        "a TOML scenario (*.toml) or a preset name (",
+    ),
+    (["sweep", "grid_huge.toml"], "the grid holds 100000000 cases, more than --max-runs 500"),
+    (["sweep", "grid_reserved.toml"], "cases[0].name = 'summary.csv': is reserved for the files"),
 ]
 
 
@@ -49,6 +89,13 @@ def test_hostile_input_exit_2_one_line_nothing_changed(
     monkeypatch.chdir(tmp_path)
     monkeypatch.delenv("DISPLAY", raising=False)
     _fixture_files(tmp_path)
+    (tmp_path / "newline_name.toml").write_text('name = "a\\nb"\n', encoding="utf-8")
+    (tmp_path / "sag.net.xml").write_text("<net/>\n", encoding="utf-8")
+    huge = "".join(f'"seed{i}" = [{", ".join(map(str, range(10)))}]\n' for i in range(8))
+    (tmp_path / "grid_huge.toml").write_text("[grid]\n" + huge, encoding="utf-8")
+    (tmp_path / "grid_reserved.toml").write_text(
+        '[[cases]]\nname = "summary.csv"\nseed = 2\n', encoding="utf-8"
+    )
     before = _snapshot(tmp_path)
     try:
         code = main(argv)

@@ -126,7 +126,7 @@ BAD: list[tuple[list[str], str]] = [
         ["estimation.method='ukf'"],
         "estimation.method: 'ukf' is not allowed; choose one of 'ekf', 'open-loop'",
     ),
-    (["estimation.flow_sd_veh_h=0"], "estimation.flow_sd_veh_h = 0.0: must be > 0"),
+    (["estimation.flow_sd_veh_h=0"], "estimation.flow_sd_veh_h = 0.0: must be in (0, 3600]"),
     (["jad.p_ep_m=8800"], "jad.p_ep_m = 8800.0: must be in (jad.p_jen_m = 8900"),
     (["jad.p_ep_m=10500"], "jad.p_ep_m = 10500.0"),
     (["jad.a_si_min_mps2=1"], "jad.a_si_min_mps2 = 1.0: must be in [-10, 0)"),
