@@ -112,7 +112,28 @@ def _executor(args: argparse.Namespace) -> Executor:
         raise BadInput("--backend ray: Ray is not installed; pip install 'jadsumo[ray]'")
     if args.address is not None and args.backend != "ray":
         raise BadInput(f"--address {args.address!r}: only with --backend ray")
-    return make_executor(args.backend, args.jobs, args.address)
+    timeout = args.run_timeout
+    if timeout is not None and not (timeout > 0 and math.isfinite(timeout)):
+        raise BadInput(f"--run-timeout {timeout}: must be a finite number of seconds > 0")
+    return make_executor(args.backend, args.jobs, args.address, run_timeout_s=timeout)
+
+
+def _dry_run(plan: Plan, out: Path) -> int:
+    """List a plan's runs, marking the complete ones; writes nothing."""
+    from jadsumo.experiments.sweep import check_out_dir
+
+    check_out_dir(out, plan.runs)  # the same refusals as a real run, read-only
+    done = 0
+    for run in plan.runs:
+        complete = (out / run.name / "metrics.json").is_file()
+        done += complete
+        print(f"{run.name}{'  (complete)' if complete else ''}")
+    twins = len(plan.runs) - len(plan.cases)
+    print(
+        f"{len(plan.runs)} runs ({len(plan.cases)} cases, {twins} shared no-JAD twins) into "
+        f"{out}: {done} complete, {len(plan.runs) - done} to run"
+    )
+    return EXIT_OK
 
 
 def _run_plan(args: argparse.Namespace, plan: Plan, out: Path) -> list[dict[str, Any]] | None:
@@ -146,6 +167,8 @@ def cmd_paper(args: argparse.Namespace) -> int:
     robustness = not args.no_robustness
     p = paper_plan(args.sensitivity, robustness, tuple(args.overrides))
     out: Path = args.out
+    if args.dry_run:
+        return _dry_run(p, out)
     runs = _run_plan(args, p, out)
     if runs is None:
         return EXIT_INTERRUPTED
@@ -158,8 +181,12 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     from jadsumo.experiments.sweep import summarise, write_summary
 
     _executor(args)
-    p = plan(load_grid(args.grid))
+    if args.max_runs < 1:
+        raise BadInput(f"--max-runs {args.max_runs}: must be >= 1")
+    p = plan(load_grid(args.grid, args.max_runs))
     out: Path = args.out if args.out is not None else Path("runs") / args.grid.stem
+    if args.dry_run:
+        return _dry_run(p, out)
     runs = _run_plan(args, p, out)
     if runs is None:
         return EXIT_INTERRUPTED

@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import NoReturn
 
 from jadsumo import __version__
+from jadsumo.experiments.grid import MAX_RUNS
 from jadsumo.scenario.loading import list_presets
 
 EXIT_OK, EXIT_FAIL, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
@@ -47,6 +48,18 @@ def _add_executor_args(p: argparse.ArgumentParser) -> None:
         "default: start a local one with --jobs CPUs",
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar or lines")
+    p.add_argument(
+        "--run-timeout",
+        type=float,
+        metavar="S",
+        help="stop a run still going after S seconds of wall time (it fails alone; the others "
+        "go on); default: no limit",
+    )
+    p.add_argument(
+        "--dry-run",
+        action="store_true",
+        help="list the runs (and how many) without running or writing anything",
+    )
 
 
 class _Parser(argparse.ArgumentParser):
@@ -141,6 +154,14 @@ def _add_sweep(sub: argparse._SubParsersAction[_Parser]) -> None:
     p.add_argument("grid", type=Path, help="the grid file (see README: Sweeps)")
     p.add_argument("--out", type=Path, help="default: runs/<GRID file name>")
     _add_executor_args(p)
+    p.add_argument(
+        "--max-runs",
+        type=int,
+        default=MAX_RUNS,
+        metavar="N",
+        help="refuse a grid of more than N cases (counted before it is expanded; "
+        "default: %(default)s)",
+    )
 
 
 def _add_replay(sub: argparse._SubParsersAction[_Parser]) -> None:

@@ -75,6 +75,17 @@ HOSTILE = [
     ),
     (["sweep", "grid_huge.toml"], "the grid holds 100000000 cases, more than --max-runs 500"),
     (["sweep", "grid_reserved.toml"], "cases[0].name = 'summary.csv': is reserved for the files"),
+    (
+        ["sweep", "grid_ok.toml", "--max-runs", "1"],
+        "the grid holds 2 cases, more than --max-runs 1;",
+    ),
+    (["sweep", "grid_ok.toml", "--max-runs", "0"], "--max-runs 0: must be >= 1"),
+    (["sweep", "grid_ok.toml", "--run-timeout", "nan"], "--run-timeout nan: must be a finite"),
+    (["paper", "--run-timeout", "-5"], "--run-timeout -5.0: must be a finite number of seconds"),
+    (
+        ["sweep", "grid_ok.toml", "--dry-run", "--out", "a_file"],
+        "--out 'a_file': exists and is not",
+    ),
 ]
 
 
@@ -195,4 +206,20 @@ def test_a_corrupt_run_directory_is_one_line_naming_the_file(
     assert code == 2, err
     assert message in err, err
     assert len(err.strip().splitlines()) == 1, err
+    assert _snapshot(tmp_path) == before
+
+
+def test_dry_run_lists_the_runs_and_writes_nothing(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    _fixture_files(tmp_path)
+    before = _snapshot(tmp_path)
+    assert main(["sweep", "grid_ok.toml", "--dry-run", "--out", "sw"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out == ["seed-1", "seed-2", "2 runs (2 cases, 0 shared no-JAD twins) into sw: "
+                   "0 complete, 2 to run"]  # fmt: skip
+    assert main(["paper", "--dry-run", "--out", "p"]) == 0
+    last = capsys.readouterr().out.splitlines()[-1]
+    assert last == "38 runs (38 cases, 0 shared no-JAD twins) into p: 0 complete, 38 to run"
     assert _snapshot(tmp_path) == before
