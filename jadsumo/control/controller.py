@@ -87,22 +87,10 @@ class JADController:
         est = self.est.estimator
         grid = self.est.grid
         states = predict_states(
-            est.densities,
-            est.theta,
-            grid,
-            self.est.rho_jam,
-            self.est.last_inflow_vps,
-            self.horizon_steps,
+            est.densities, est.theta, grid, self.est.last_inflow_vps, self.horizon_steps
         )
         res = walk_shadow(
-            shadow,
-            t_s,
-            states,
-            grid,
-            est.theta,
-            self.est.rho_jam,
-            self.params.p_ep_m,
-            carry_s=self.period_s,
+            shadow, t_s, states, grid, est.theta, self.params.p_ep_m, carry_s=self.period_s
         )
         self._last = res
         if res.t_ep_s is not None:

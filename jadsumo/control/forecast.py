@@ -18,9 +18,7 @@ from jadsumo.estimation.ctm import CTMGrid, ctm_step, wave_speed
 from jadsumo.numeric import FloatArray
 
 
-def equilibrium_speed(
-    rho: ArrayLike, theta: ArrayLike, grid: CTMGrid, rho_jam: float
-) -> FloatArray:
+def equilibrium_speed(rho: ArrayLike, theta: ArrayLike, grid: CTMGrid) -> FloatArray:
     """Equilibrium speed v_e,i = q(ρ_i)/ρ_i of each cell's triangular FD [m/s] (paper eq. 13).
 
     ``q(ρ) = min(v_fr·ρ, w_i·(ρ_jam − ρ))`` with ``w_i = q_c,i/(ρ_jam − ρ_cr,i)``, so
@@ -30,8 +28,7 @@ def equilibrium_speed(
     Args:
         rho: Densities [veh/m], shape ``(..., n_cells)`` (e.g. one state or a stack of states).
         theta: ``[v_fr, rho_cr_nor, rho_cr_sag]`` [m/s, veh/m, veh/m].
-        grid: The CTM grid (which cells are sag cells).
-        rho_jam: Jam density [veh/m].
+        grid: The CTM grid (which cells are sag cells, ρ_jam).
 
     Returns:
         v_e [m/s], same shape as ``rho``.
@@ -42,6 +39,7 @@ def equilibrium_speed(
     th = np.asarray(theta, dtype=np.float64)
     v_fr = float(th[0])
     rc = grid.rho_cr_cells(th)
+    rho_jam = grid.rho_jam_vpm
     w = np.asarray(wave_speed(v_fr, rc, rho_jam), dtype=np.float64)
     room = np.maximum(rho_jam - r, 0.0)
     cong = np.divide(w * room, r, out=np.full(r.shape, np.inf), where=r > 0.0)
@@ -84,7 +82,6 @@ def predict_states(
     rho0: ArrayLike,
     theta: ArrayLike,
     grid: CTMGrid,
-    rho_jam: float,
     inflow_vps: float | InflowForecast,
     n_steps: int,
 ) -> FloatArray:
@@ -94,7 +91,6 @@ def predict_states(
         rho0: Current density estimate [veh/m], shape ``(n_cells,)``.
         theta: ``[v_fr, rho_cr_nor, rho_cr_sag]``, held constant over the horizon.
         grid: CTM grid (Δt_s is the prediction step).
-        rho_jam: Jam density [veh/m].
         inflow_vps: Future entrance flow: a number [veh/s] means :func:`persistence` of it; any
             callable ``k -> veh/s`` (an :class:`InflowForecast`) is used as is.
         n_steps: Number of CTM steps (horizon = ``n_steps·Δt_s``).
@@ -113,5 +109,5 @@ def predict_states(
     out = np.empty((n_steps + 1, grid.n_cells))
     out[0] = rho
     for k in range(n_steps):
-        out[k + 1] = ctm_step(out[k], th, grid, rho_jam, float(forecast(k)))
+        out[k + 1] = ctm_step(out[k], th, grid, float(forecast(k)))
     return out

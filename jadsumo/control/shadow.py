@@ -217,7 +217,6 @@ def shadow_trajectory(
     states: ArrayLike,
     grid: CTMGrid,
     theta: ArrayLike,
-    rho_jam: float,
     p_ep_m: float,
     carry_s: float | None = None,
 ) -> ShadowResult:
@@ -239,9 +238,8 @@ def shadow_trajectory(
         t0_s: Current time t [s].
         states: Predicted densities [veh/m], shape ``(K + 1, n_cells)``, row k at t0 + kΔt_s
             (from :func:`predict_states`).
-        grid: CTM grid.
+        grid: CTM grid (with ρ_jam).
         theta: ``[v_fr, rho_cr_nor, rho_cr_sag]`` used for the prediction.
-        rho_jam: Jam density [veh/m].
         p_ep_m: Absorbing end point [m].
         carry_s: If given (e.g. ΔT_m), also return the position at exactly ``t0 + carry_s``.
 
@@ -250,7 +248,7 @@ def shadow_trajectory(
         ``p0 >= p_ep``; a caller whose carried shadow has passed p_ep keeps its last t_ep), and
         the carried position.
     """
-    speeds = equilibrium_speed(np.asarray(states, dtype=np.float64), theta, grid, rho_jam)
+    speeds = equilibrium_speed(np.asarray(states, dtype=np.float64), theta, grid)
     v_fr = float(np.asarray(theta, dtype=np.float64)[0])
     return shadow_from_speeds(p0_m, t0_s, speeds, grid, v_fr, p_ep_m, carry_s)
 
@@ -260,7 +258,6 @@ def advance_shadow(
     states: ArrayLike,
     grid: CTMGrid,
     theta: ArrayLike,
-    rho_jam: float,
     duration_s: float,
 ) -> float:
     """Carry the shadow forward by ``duration_s`` [s] through predicted states (eqs. 13-15).
@@ -274,6 +271,6 @@ def advance_shadow(
         The shadow position [m] at ``t + duration_s``.
     """
     _check_p0(p_m)
-    speeds = _check_speeds(equilibrium_speed(states, theta, grid, rho_jam), grid)
+    speeds = _check_speeds(equilibrium_speed(states, theta, grid), grid)
     v_fr = float(np.asarray(theta, dtype=np.float64)[0])
     return _carry(float(p_m), speeds, grid, v_fr, duration_s)

@@ -3,10 +3,11 @@
 :class:`Estimator` is the protocol the co-simulation drives: a forecast every Δt_s with the
 entrance flow [veh/s], an analysis at the end of every ΔT_m with y = [flows (veh/s),
 occupancies (fraction)]. :class:`CTMEstimatorBase` holds the state x = [ρ_1 … ρ_n (veh/m),
-v_fr (m/s), ρ_cr,nor, ρ_cr,sag (veh/m)] (eq. 7), checks θ_0 against the bounds of
-:class:`~jadsumo.estimation.config.EstimationConfig` and the CFL condition, and validates the
-loop data. :class:`OpenLoopEstimator` ("JAD without DA") runs the CTM with θ_0 and ignores the
-data; the EKF-CTM is :class:`jadsumo.estimation.ekf.EKFEstimator`.
+v_fr (m/s), ρ_cr,nor, ρ_cr,sag (veh/m)] (eq. 7) and validates the loop data; θ_0 inside the
+bounds of :class:`~jadsumo.estimation.config.EstimationConfig` and the CFL condition are
+checked with the scenario (:func:`jadsumo.scenario.validation.validate`).
+:class:`OpenLoopEstimator` ("JAD without DA") runs the CTM with θ_0 and ignores the data; the
+EKF-CTM is :class:`jadsumo.estimation.ekf.EKFEstimator`.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from jadsumo.estimation.config import EstimationConfig
-from jadsumo.estimation.ctm import CTMGrid, check_cfl, ctm_step
+from jadsumo.estimation.ctm import CTMGrid, ctm_step
 from jadsumo.estimation.observation import LoopLayout
 from jadsumo.numeric import FloatArray
 
@@ -71,41 +72,36 @@ class Estimator(Protocol):
         ...
 
 
-def _check_theta0(theta0: FloatArray, config: EstimationConfig, rho_jam: float) -> None:
-    if config.rho_cr_max_vpm >= rho_jam:
-        raise ValueError(
-            f"estimation.rho_cr_max_vpm: {config.rho_cr_max_vpm!r} veh/m, must be < "
-            f"ctm.rho_jam = {rho_jam!r} veh/m"
-        )
-    names = ("v_fr_mps", "rho_cr_nor_vpm", "rho_cr_sag_vpm")
-    for name, value, lo, hi in zip(names, theta0, config.lower, config.upper, strict=True):
-        if not lo <= value <= hi:
-            raise ValueError(f"ctm.{name}: initial value {value:g} outside [{lo:g}, {hi:g}]")
-
-
 class CTMEstimatorBase:
-    """Shared state handling of the EKF and the open loop."""
+    """Shared state handling of the EKF and the open loop.
+
+    Args:
+        grid: The CTM (grid and ρ_jam).
+        theta0: Initial [v_fr, ρ_cr,nor, ρ_cr,sag] (the "ini" values of the paper), inside the
+            bounds of ``config`` (checked with the scenario by
+            :func:`jadsumo.scenario.validation.validate`, as is the CFL condition of
+            ``config.v_fr_max_mps``).
+        layout: Loops.
+        config: Noise levels, bounds and observation operator.
+        rho0: Initial densities [veh/m]; default an empty road.
+    """
 
     def __init__(
         self,
         grid: CTMGrid,
-        rho_jam: float,
         theta0: ArrayLike,
         layout: LoopLayout,
         config: EstimationConfig,
         rho0: ArrayLike | None = None,
     ) -> None:
         th = np.asarray(theta0, dtype=float).reshape(3)
-        check_cfl(grid, config.v_fr_max_mps)
-        _check_theta0(th, config, rho_jam)
         layout.check(grid)
         n = grid.n_cells
         rho = np.zeros(n) if rho0 is None else np.asarray(rho0, dtype=float).reshape(n)
         self.grid = grid
-        self.rho_jam = float(rho_jam)
         self.layout = layout
         self.config = config
-        self._x = np.concatenate([np.clip(rho, 0.0, rho_jam), th])
+        self._x = np.concatenate([np.clip(rho, 0.0, grid.rho_jam_vpm), th])
         self._inflow = 0.0
         self.n_forecasts = 0
         self.n_analyses = 0
@@ -159,8 +155,8 @@ class OpenLoopEstimator(CTMEstimatorBase):
         """One CTM step (eq. 8); a non-finite inflow repeats the last one."""
         n = self.grid.n_cells
         x = self._x
-        rho_next = ctm_step(x[:n], x[n:], self.grid, self.rho_jam, self._inflow_or_last(inflow_vps))
-        np.clip(rho_next, 0.0, self.rho_jam, out=x[:n])
+        rho_next = ctm_step(x[:n], x[n:], self.grid, self._inflow_or_last(inflow_vps))
+        np.clip(rho_next, 0.0, self.grid.rho_jam_vpm, out=x[:n])
         self.n_forecasts += 1
 
     def analyse(self, y: NDArray[np.float64], mask: NDArray[np.bool_]) -> None:

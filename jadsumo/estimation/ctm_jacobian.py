@@ -33,7 +33,7 @@ class FluxSensitivities(NamedTuple):
 
 
 def flux_sensitivities(
-    rho: FloatArray, theta: ArrayLike, grid: CTMGrid, rho_jam: float, inflow_vps: float
+    rho: FloatArray, theta: ArrayLike, grid: CTMGrid, inflow_vps: float
 ) -> FluxSensitivities:
     """Fluxes and their analytic derivatives w.r.t. the densities and θ.
 
@@ -50,6 +50,7 @@ def flux_sensitivities(
     th = np.asarray(theta, dtype=float)
     v = float(th[0])
     n = grid.n_cells
+    rho_jam = grid.rho_jam_vpm
     rc = np.where(grid.is_sag, th[2], th[1])
     qc = v * rc
     inv_gap = 1.0 / (rho_jam - rc)
@@ -126,21 +127,19 @@ def bands_from_sensitivities(sens: FluxSensitivities, grid: CTMGrid) -> Jacobian
 
 
 def ctm_step_jacobian(
-    rho: FloatArray, theta: ArrayLike, grid: CTMGrid, rho_jam: float, inflow_vps: float
+    rho: FloatArray, theta: ArrayLike, grid: CTMGrid, inflow_vps: float
 ) -> tuple[FloatArray, JacobianBands]:
     """One CTM step and its structured Jacobian at (ρ, θ), sharing the flux computation."""
-    sens = flux_sensitivities(rho, theta, grid, rho_jam, inflow_vps)
+    sens = flux_sensitivities(rho, theta, grid, inflow_vps)
     rho_next = rho + grid.dt_dx * (sens.f[:-1] - sens.f[1:])
     return rho_next, bands_from_sensitivities(sens, grid)
 
 
-def ctm_jacobian(
-    rho: FloatArray, theta: ArrayLike, grid: CTMGrid, rho_jam: float, inflow_vps: float
-) -> FloatArray:
+def ctm_jacobian(rho: FloatArray, theta: ArrayLike, grid: CTMGrid, inflow_vps: float) -> FloatArray:
     """Dense (n+3)×(n+3) Jacobian F = ∂[ρ(k+1), θ]/∂[ρ(k), θ] (paper eq. 9).
 
     Analytic: each min is differentiated along its active branch (models.md §3 table); the
     parameter rows are the identity (random walk). ``f_0`` depends on ρ_0 and θ through R_0 when
     cell 0 cannot receive the whole inflow.
     """
-    return ctm_step_jacobian(rho, theta, grid, rho_jam, inflow_vps)[1].dense()
+    return ctm_step_jacobian(rho, theta, grid, inflow_vps)[1].dense()

@@ -2,22 +2,21 @@
 
 State x = [ρ_1 … ρ_n, v_fr, ρ_cr,nor, ρ_cr,sag] (eq. 7); the parameters follow a random walk.
 Every Δt_s the estimator *forecasts* (eqs. 8-9); at the end of every observation period ΔT_m it
-*analyses* the loop data (eqs. 10-12, see :mod:`jadsumo.estimation.observation` for h and H). By
-default
-h is the **period mean** of the model's loop outputs over the period's forecasts, matching what
-the loops report (60-s counts and time occupancies), rather than h(x) at the analysis time; see
-:class:`EKFEstimator` for how the EKF handles a measurement of the trajectory.
+*analyses* the loop data (eqs. 10-12, see :mod:`jadsumo.estimation.observation` for h and
+H). By default h is the **period mean** of the model's loop outputs over the period's
+forecasts, matching what the loops report (60-s counts and time occupancies), rather than h(x)
+at the analysis time; see :class:`EKFEstimator` for how the EKF handles a measurement of the
+trajectory.
 
 Noise levels are **proposed** defaults (assumptions; reference/models.md §4 gives the ranges):
-see :class:`EstimationConfig`.
+see :class:`jadsumo.estimation.config.EstimationConfig`.
 
 This module owns the EKF (:class:`EKFEstimator`: forecast driver, period-mean accumulation,
 analysis), the registry :data:`ESTIMATORS` / :func:`make_estimator` and
 :func:`bench_estimator`. The settings are in :mod:`jadsumo.estimation.config`, the
-:class:`Estimator` protocol, the shared state handling and the open loop in
-:mod:`jadsumo.estimation.base`, the compiled forecast in :mod:`jadsumo.estimation.ekf_kernel`;
-their public
-names are re-exported here.
+:class:`~jadsumo.estimation.base.Estimator` protocol, the shared state handling and the open
+loop in :mod:`jadsumo.estimation.base`, the compiled forecast in
+:mod:`jadsumo.estimation.ekf_kernel`.
 """
 
 from __future__ import annotations
@@ -79,8 +78,7 @@ class EKFEstimator(CTMEstimatorBase):
       forecast since the last one falls back to the instantaneous h.
 
     Args:
-        grid: CTM grid.
-        rho_jam: Jam density [veh/m] (known, not estimated).
+        grid: The CTM (grid and ρ_jam, known, not estimated).
         theta0: Initial [v_fr, ρ_cr,nor, ρ_cr,sag] (the "ini" values of the paper).
         layout: Loops.
         config: Noise levels, bounds and observation operator.
@@ -93,7 +91,6 @@ class EKFEstimator(CTMEstimatorBase):
     def __init__(
         self,
         grid: CTMGrid,
-        rho_jam: float,
         theta0: ArrayLike,
         layout: LoopLayout,
         config: EstimationConfig,
@@ -101,14 +98,14 @@ class EKFEstimator(CTMEstimatorBase):
         *,
         structured: bool = True,
     ) -> None:
-        super().__init__(grid, rho_jam, theta0, layout, config, rho0)
+        super().__init__(grid, theta0, layout, config, rho0)
         n = grid.n_cells
         m = layout.n_loops
         self._p = config.initial_covariance(n)
         self._q = config.process_noise_diag(grid)
-        self._obs = ObservationModel(grid, self.rho_jam, layout)
+        self._obs = ObservationModel(grid, layout)
         self._lo = np.concatenate([np.zeros(n), config.lower])
-        self._hi = np.concatenate([np.full(n, self.rho_jam), config.upper])
+        self._hi = np.concatenate([np.full(n, grid.rho_jam_vpm), config.upper])
         self._structured = structured
         self._period_mean = config.observation == "period-mean"
         self._loops = np.ascontiguousarray(layout.boundary_index, dtype=np.int64)
@@ -134,7 +131,7 @@ class EKFEstimator(CTMEstimatorBase):
                 self._q,
                 inflow,
                 self._sag,
-                self.rho_jam,
+                self.grid.rho_jam_vpm,
                 self.grid.dt_dx,
                 self._loops,
                 self._cells,
@@ -151,7 +148,7 @@ class EKFEstimator(CTMEstimatorBase):
         n = self.grid.n_cells
         m = self.layout.n_loops
         x = self._x
-        sens = flux_sensitivities(x[:n], x[n:], self.grid, self.rho_jam, inflow)
+        sens = flux_sensitivities(x[:n], x[n:], self.grid, inflow)
         if self._period_mean:
             a = np.zeros((2 * m, n + 3))
             a[:m] = self._obs.flow_jacobian(sens)
@@ -160,7 +157,7 @@ class EKFEstimator(CTMEstimatorBase):
         f = bands_from_sensitivities(sens, self.grid).dense()
         self._p = f @ self._p @ f.T + np.diag(self._q)
         self._acc_c = f @ self._acc_c
-        np.minimum(np.maximum(rho_next, 0.0), self.rho_jam, out=x[:n])
+        np.minimum(np.maximum(rho_next, 0.0), self.grid.rho_jam_vpm, out=x[:n])
         if self._period_mean:
             a = np.zeros((2 * m, n + 3))
             a[m + np.arange(m), self._cells] = self.layout.l_eff_m
@@ -251,7 +248,6 @@ ESTIMATORS: dict[str, type[EKFEstimator] | type[OpenLoopEstimator]] = {
 def make_estimator(
     method: str,
     grid: CTMGrid,
-    rho_jam: float,
     theta0: ArrayLike,
     layout: LoopLayout,
     config: EstimationConfig,
@@ -264,7 +260,7 @@ def make_estimator(
         raise ValueError(
             f"estimation.method: {method!r}, must be one of {sorted(ESTIMATORS)}"
         ) from None
-    return cls(grid, rho_jam, theta0, layout, config, rho0)
+    return cls(grid, theta0, layout, config, rho0)
 
 
 def bench_estimator(n_cells: int = 100, periods: int = 50) -> dict[str, Any]:
@@ -280,9 +276,9 @@ def bench_estimator(n_cells: int = 100, periods: int = 50) -> dict[str, Any]:
         ``OPENBLAS_NUM_THREADS`` environment value (multi-threaded BLAS on small matrices is
         much slower when the CPUs are shared; the structured forecast does not use BLAS).
     """
-    grid = CTMGrid(100.0, n_cells, 3.0, sag_from_cell=int(0.86 * n_cells))
-    rho_jam = 142.9 * VEH_KM
-    true_theta = np.array([27.0, 23.0 * VEH_KM, 18.0 * VEH_KM])
+    paper = (27.0, 23.0 * VEH_KM, 18.0 * VEH_KM)
+    grid = CTMGrid(100.0, n_cells, 3.0, int(0.86 * n_cells), 142.9 * VEH_KM, paper)
+    true_theta = np.array(paper)
     layout = LoopLayout.every(grid, 500.0 if n_cells % 5 == 0 else grid.cell_m, 4.0)
     config = EstimationConfig()
     per = round(config.observation_period_s / grid.step_s)
@@ -292,9 +288,9 @@ def bench_estimator(n_cells: int = 100, periods: int = 50) -> dict[str, Any]:
     for k in range(periods):
         q = (1200.0 if k < 10 else 2000.0) * VEH_H
         for _ in range(per):
-            rho = ctm_step(rho, true_theta, grid, rho_jam, q)
+            rho = ctm_step(rho, true_theta, grid, q)
         x = np.concatenate([rho, true_theta])
-        y = observe(x, grid, rho_jam, layout, q)
+        y = observe(x, grid, layout, q)
         inflows.append(q)
         data.append(y + rng.normal(0.0, np.sqrt(config.measurement_noise_diag(layout.n_loops))))
     mask = np.ones(2 * layout.n_loops, dtype=bool)
@@ -304,11 +300,10 @@ def bench_estimator(n_cells: int = 100, periods: int = 50) -> dict[str, Any]:
         "forecasts_per_period": per,
         "openblas_num_threads": os.environ.get("OPENBLAS_NUM_THREADS"),
     }
-    EKFEstimator(grid, rho_jam, true_theta, layout, config).forecast(0.0)  # compile / load
+    EKFEstimator(grid, true_theta, layout, config).forecast(0.0)  # compile / load
     for prefix, structured in (("", True), ("dense_", False)):
         ekf = EKFEstimator(
             grid,
-            rho_jam,
             [30.0, 23.0 * VEH_KM, 18.0 * VEH_KM],
             layout,
             config,

@@ -18,7 +18,7 @@ in the order of ``LoopLayout.boundary_index``.
   density of the cell over the period) to 0.2-0.4 %-points in free flow, but its error grows
   with congestion (≈ 0.15-0.3·o at 12-30 % occupancy, where a 100-m cell average over a
   minute is not the density at one point), so the EKF's R grows with the predicted occupancy
-  (:class:`jadsumo.estimation.ekf.EstimationConfig`).
+  (:class:`jadsumo.estimation.config.EstimationConfig`).
 * **Entrance flow** (a loop on boundary 0) is the CTM's upstream boundary input, so it is *not*
   assimilated: ``LoopLayout.assimilated`` is False for it. Using it both as input and as
   measurement would count it twice (and f_0 = min(inflow, R_0) carries no information about the
@@ -118,13 +118,12 @@ class LoopLayout:
 class ObservationModel:
     """h and H for one grid and layout, with the index arrays precomputed (used by the EKF)."""
 
-    def __init__(self, grid: CTMGrid, rho_jam: float, layout: LoopLayout) -> None:
+    def __init__(self, grid: CTMGrid, layout: LoopLayout) -> None:
         layout.check(grid)
         n = grid.n_cells
         m = layout.n_loops
         b = layout.boundary_index
         self.grid = grid
-        self.rho_jam = float(rho_jam)
         self.layout = layout
         self._b = b
         self._cell = layout.occupancy_cell(n)
@@ -142,7 +141,7 @@ class ObservationModel:
         n = self.grid.n_cells
         m = self._m
         rho = x[:n]
-        sens = flux_sensitivities(rho, x[n:], self.grid, self.rho_jam, inflow_vps)
+        sens = flux_sensitivities(rho, x[n:], self.grid, inflow_vps)
         y = np.empty(2 * m)
         y[:m] = sens.f[self._b]
         np.multiply(rho[self._cell], self.layout.l_eff_m, out=y[m:])
@@ -173,7 +172,7 @@ class ObservationModel:
         y = np.zeros(2 * m)
         h = np.zeros((2 * m, n + 3))
         for _ in range(n_steps):
-            sens = flux_sensitivities(x[:n], x[n:], self.grid, self.rho_jam, inflow_vps)
+            sens = flux_sensitivities(x[:n], x[n:], self.grid, inflow_vps)
             y[:m] += sens.f[self._b]
             x[:n] += self.grid.dt_dx * (sens.f[:-1] - sens.f[1:])
             y[m:] += self.layout.l_eff_m * x[:n][self._cell]
@@ -185,42 +184,38 @@ class ObservationModel:
 
 
 def observe_with_jacobian(
-    x: ArrayLike, grid: CTMGrid, rho_jam: float, layout: LoopLayout, inflow_vps: float = 0.0
+    x: ArrayLike, grid: CTMGrid, layout: LoopLayout, inflow_vps: float = 0.0
 ) -> tuple[FloatArray, FloatArray]:
     """h(x) and H = ∂h/∂x, shape (2m,) and (2m, n+3). See :func:`observe`."""
-    return ObservationModel(grid, rho_jam, layout).evaluate(np.asarray(x, float), inflow_vps)
+    return ObservationModel(grid, layout).evaluate(np.asarray(x, float), inflow_vps)
 
 
-def observe(
-    x: ArrayLike, grid: CTMGrid, rho_jam: float, layout: LoopLayout, inflow_vps: float = 0.0
-) -> FloatArray:
+def observe(x: ArrayLike, grid: CTMGrid, layout: LoopLayout, inflow_vps: float = 0.0) -> FloatArray:
     """Predicted loop data h(x) = [f_b for each loop, L_eff·ρ_cell(b) for each loop].
 
     Args:
         x: State [ρ_1..ρ_n (veh/m), v_fr (m/s), ρ_cr,nor, ρ_cr,sag (veh/m)] (paper eq. 7).
-        grid: CTM grid.
-        rho_jam: Jam density [veh/m].
+        grid: CTM grid (with ρ_jam).
         layout: Loop positions and effective length.
         inflow_vps: Upstream demand [veh/s]; only the (not assimilated) entrance flow uses it.
 
     Returns:
         ``[flow (veh/s) × m, occupancy (fraction) × m]``.
     """
-    return observe_with_jacobian(x, grid, rho_jam, layout, inflow_vps)[0]
+    return observe_with_jacobian(x, grid, layout, inflow_vps)[0]
 
 
 def observe_jacobian(
-    x: ArrayLike, grid: CTMGrid, rho_jam: float, layout: LoopLayout, inflow_vps: float = 0.0
+    x: ArrayLike, grid: CTMGrid, layout: LoopLayout, inflow_vps: float = 0.0
 ) -> FloatArray:
     """Analytic H = ∂h/∂x (paper eq. 11-12), shape (2m, n+3); flow rows follow the active
     branch of f_b = min(S_b−1, R_b), occupancy rows are L_eff at the observed cell."""
-    return observe_with_jacobian(x, grid, rho_jam, layout, inflow_vps)[1]
+    return observe_with_jacobian(x, grid, layout, inflow_vps)[1]
 
 
 def observe_period_mean(
     x0: ArrayLike,
     grid: CTMGrid,
-    rho_jam: float,
     layout: LoopLayout,
     inflow_vps: float,
     n_steps: int,
@@ -231,18 +226,17 @@ def observe_period_mean(
     with the constant ``inflow_vps`` [veh/s] and no clamping (numpy reference; the EKF
     accumulates the same quantities during its forecasts).
     """
-    model = ObservationModel(grid, rho_jam, layout)
+    model = ObservationModel(grid, layout)
     return model.period_mean(np.asarray(x0, float), inflow_vps, n_steps, jacobian=False)[0]
 
 
 def observe_period_mean_jacobian(
     x0: ArrayLike,
     grid: CTMGrid,
-    rho_jam: float,
     layout: LoopLayout,
     inflow_vps: float,
     n_steps: int,
 ) -> FloatArray:
     """Analytic H̄ = ∂h̄/∂x0 = (1/N)·Σ_j H_j·Φ_j, shape (2m, n+3) (see the module doc)."""
-    model = ObservationModel(grid, rho_jam, layout)
+    model = ObservationModel(grid, layout)
     return model.period_mean(np.asarray(x0, float), inflow_vps, n_steps)[1]

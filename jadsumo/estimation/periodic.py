@@ -31,11 +31,6 @@ from jadsumo.units import pct_to_fraction, si_to_veh_km, veh_h_to_si, veh_km_to_
 PARAMETERS = ("v_fr_mps", "rho_cr_nor_veh_km", "rho_cr_sag_veh_km")
 
 
-def ctm_grid(scenario: Scenario) -> CTMGrid:
-    c = scenario.ctm
-    return CTMGrid.from_road(scenario.road.length_m, c.cell_m, c.step_s, c.sag_cells_from_m)
-
-
 def estimation_config(scenario: Scenario) -> EstimationConfig:
     """The estimator's settings in SI units from the scenario's ``[estimation]``."""
     e = scenario.estimation
@@ -56,14 +51,6 @@ def estimation_config(scenario: Scenario) -> EstimationConfig:
     )
 
 
-def initial_theta(scenario: Scenario) -> FloatArray:
-    """θ_ini = [v_fr, ρ_cr,nor, ρ_cr,sag] in SI from ``[ctm]``."""
-    c = scenario.ctm
-    return np.array(
-        [c.v_fr_mps, veh_km_to_si(c.rho_cr_nor_veh_km), veh_km_to_si(c.rho_cr_sag_veh_km)]
-    )
-
-
 @dataclass
 class _Record:
     t_s: float
@@ -79,16 +66,14 @@ class PeriodicEstimation:
     def __init__(self, scenario: Scenario, method: str | None = None) -> None:
         self.scenario = scenario
         self.method = scenario.estimation.method if method is None else method
-        self.grid = ctm_grid(scenario)
+        self.grid = CTMGrid.from_scenario(scenario)
         self.layout = LoopLayout.every(
             self.grid, scenario.detectors.spacing_m, scenario.driver.length_m
         )
-        self.rho_jam = veh_km_to_si(scenario.ctm.rho_jam_veh_km)
         self.estimator: Estimator = make_estimator(
             self.method,
             self.grid,
-            self.rho_jam,
-            initial_theta(scenario),
+            self.grid.theta_ini,
             self.layout,
             estimation_config(scenario),
         )

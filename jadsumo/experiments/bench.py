@@ -191,19 +191,19 @@ def bench_prediction(n_cells: int = 100, horizon_s: float = 1800.0, repeat: int 
     from jadsumo.estimation.ctm import CTMGrid, ctm_step
     from jadsumo.units import VEH_H, VEH_KM
 
-    grid = CTMGrid(100.0, n_cells, 3.0, sag_from_cell=int(0.86 * n_cells))
-    rho_jam = 142.9 * VEH_KM
-    theta = np.array([27.0, 23.0 * VEH_KM, 18.0 * VEH_KM])
+    paper = (27.0, 23.0 * VEH_KM, 18.0 * VEH_KM)
+    grid = CTMGrid(100.0, n_cells, 3.0, int(0.86 * n_cells), 142.9 * VEH_KM, paper)
+    theta = np.array(paper)
     rho = np.zeros(n_cells)
     for _ in range(1200):  # 1 h of 2 000 veh/h: a queue at the sag
-        rho = ctm_step(rho, theta, grid, rho_jam, 2000.0 * VEH_H)
+        rho = ctm_step(rho, theta, grid, 2000.0 * VEH_H)
     steps = round(horizon_s / grid.step_s)
     p_ep = grid.cell_m * n_cells * 0.89
     times, t_ep = [], None
     for _ in range(repeat):
         t0 = time.perf_counter()
-        states = predict_states(rho, theta, grid, rho_jam, 2000.0 * VEH_H, steps)
-        t_ep = shadow_trajectory(0.4 * p_ep, 0.0, states, grid, theta, rho_jam, p_ep).t_ep_s
+        states = predict_states(rho, theta, grid, 2000.0 * VEH_H, steps)
+        t_ep = shadow_trajectory(0.4 * p_ep, 0.0, states, grid, theta, p_ep).t_ep_s
         times.append(time.perf_counter() - t0)
     return {
         "prediction_ms": round(1e3 * statistics.median(times), 3),

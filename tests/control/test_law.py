@@ -3,6 +3,7 @@ hand-computed cases."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -15,18 +16,21 @@ from jadsumo.control.forecast import equilibrium_speed, persistence, predict_sta
 from jadsumo.control.law import JADParams, abv_acceleration, jad_acceleration, slow_in_speed
 from jadsumo.control.shadow import advance_shadow, shadow_from_speeds, shadow_trajectory
 from jadsumo.estimation.ctm import CTMGrid, ctm_step, wave_speed
+from jadsumo.scenario.schema import Scenario
 from jadsumo.units import VEH_KM
 
 # Paper set-up: 10 km, Δp_s = 100 m, Δt_s = 3 s, sag cells from 8600 m; θ = [27, 23, 18 veh/km].
-PAPER_GRID = CTMGrid.from_road(10_000.0, 100.0, 3.0, 8_600.0)
-PAPER_THETA = np.array([27.0, 23.0 * VEH_KM, 18.0 * VEH_KM])
-PAPER_RHO_JAM = 142.9 * VEH_KM
+PAPER_GRID = CTMGrid.from_scenario(Scenario())
+PAPER_THETA = np.array(PAPER_GRID.theta_ini)
+PAPER_RHO_JAM = PAPER_GRID.rho_jam_vpm
 
 # Round-number FD for hand computations: v_fr = 20 m/s, ρ_cr,nor = 0.025, ρ_cr,sag = 0.015,
 # ρ_jam = 0.15 veh/m ⇒ w_nor = 0.5/0.125 = 4 m/s, w_sag = 0.3/0.135 = 20/9 m/s.
 THETA = np.array([20.0, 0.025, 0.015])
 RHO_JAM = 0.15
-GRID = CTMGrid(cell_m=100.0, n_cells=10, step_s=3.0, sag_from_cell=10)  # no sag cells
+# ten 100-m cells, no sag cells
+GRID = CTMGrid(100.0, n_cells=10, step_s=3.0, sag_from_cell=10, rho_jam_vpm=RHO_JAM,
+               theta_ini=(20.0, 0.025, 0.015))  # fmt: skip
 FREE = 0.01  # ρ < ρ_cr ⇒ v_e = 20 m/s
 JAM = 0.075  # v_e = 4·(0.15 − 0.075)/0.075 = 4 m/s
 
@@ -39,7 +43,7 @@ PARAMS = JADParams()  # paper values
 
 
 def test_equilibrium_speed_branches() -> None:
-    grid = CTMGrid(cell_m=100.0, n_cells=4, step_s=3.0, sag_from_cell=2)  # cells 2, 3 are sag
+    grid = dataclasses.replace(GRID, n_cells=4, sag_from_cell=2)  # cells 2, 3 are sag
     rho = np.array(
         [
             [0.01, 0.1, 0.02, 0.075],
@@ -47,7 +51,7 @@ def test_equilibrium_speed_branches() -> None:
             [0.025, 0.025, 0.015, 0.015],  # at capacity: both branches give v_fr
         ]
     )
-    v = equilibrium_speed(rho, THETA, grid, RHO_JAM)
+    v = equilibrium_speed(rho, THETA, grid)
     # Row 0: free 20; normal congested 4·0.05/0.1 = 2; sag: 0.02 > ρ_cr,sag = 0.015 so congested
     # (20/9)·0.13/0.02 = 130/9 = 14.444… (a normal cell would be free at 0.02); (20/9)·0.075/0.075.
     np.testing.assert_allclose(v[0], [20.0, 2.0, 130.0 / 9.0, 20.0 / 9.0], rtol=1e-12)
@@ -58,14 +62,14 @@ def test_equilibrium_speed_branches() -> None:
     # v = w·(0.1429 − 0.06)/0.06 = 7.15609 m/s; equal to wave_speed from ctm.
     rho1 = np.full(PAPER_GRID.n_cells, 10 * VEH_KM)
     rho1[10] = 60 * VEH_KM
-    v1 = equilibrium_speed(rho1, PAPER_THETA, PAPER_GRID, PAPER_RHO_JAM)
+    v1 = equilibrium_speed(rho1, PAPER_THETA, PAPER_GRID)
     assert v1.shape == (100,)
     assert v1[0] == 27.0
     assert v1[10] == pytest.approx(7.156088407, rel=1e-9)
     w = float(wave_speed(27.0, 23.0 * VEH_KM, PAPER_RHO_JAM))
     assert v1[10] == pytest.approx(w * (PAPER_RHO_JAM - 0.06) / 0.06, rel=1e-12)
     with pytest.raises(ValueError, match="n_cells = 4"):
-        equilibrium_speed(np.zeros(3), THETA, grid, RHO_JAM)
+        equilibrium_speed(np.zeros(3), THETA, grid)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -76,39 +80,39 @@ def test_equilibrium_speed_branches() -> None:
 def test_predict_states_equals_repeated_ctm_step() -> None:
     rng = np.random.default_rng(3)
     rho0 = rng.uniform(0.0, 60 * VEH_KM, PAPER_GRID.n_cells)
-    states = predict_states(rho0, PAPER_THETA, PAPER_GRID, PAPER_RHO_JAM, 0.5, 20)
+    states = predict_states(rho0, PAPER_THETA, PAPER_GRID, 0.5, 20)
     assert states.shape == (21, 100)
     np.testing.assert_array_equal(states[0], rho0)
     rho = rho0.copy()
     for k in range(20):
-        rho = ctm_step(rho, PAPER_THETA, PAPER_GRID, PAPER_RHO_JAM, 0.5)
+        rho = ctm_step(rho, PAPER_THETA, PAPER_GRID, 0.5)
         np.testing.assert_array_equal(states[k + 1], rho)
     # A number and persistence() are the same forecast; a custom forecast is used step by step.
-    same = predict_states(rho0, PAPER_THETA, PAPER_GRID, PAPER_RHO_JAM, persistence(0.5), 20)
+    same = predict_states(rho0, PAPER_THETA, PAPER_GRID, persistence(0.5), 20)
     np.testing.assert_array_equal(same, states)
 
     def ramp(k: int) -> float:
         return 0.6 if k < 5 else 0.1
 
-    custom = predict_states(rho0, PAPER_THETA, PAPER_GRID, PAPER_RHO_JAM, ramp, 8)
+    custom = predict_states(rho0, PAPER_THETA, PAPER_GRID, ramp, 8)
     rho = rho0.copy()
     for k in range(8):
-        rho = ctm_step(rho, PAPER_THETA, PAPER_GRID, PAPER_RHO_JAM, ramp(k))
+        rho = ctm_step(rho, PAPER_THETA, PAPER_GRID, ramp(k))
     np.testing.assert_array_equal(custom[-1], rho)
-    assert predict_states(rho0, PAPER_THETA, PAPER_GRID, PAPER_RHO_JAM, 0.5, 0).shape == (1, 100)
+    assert predict_states(rho0, PAPER_THETA, PAPER_GRID, 0.5, 0).shape == (1, 100)
 
 
 def test_predict_states_closed_form_and_errors() -> None:
     # Empty road, persistent inflow 0.3 veh/s (1080 veh/h) below capacity: after 1200 s every cell
     # holds ρ = q/v_fr = 0.3/27 = 0.0111 veh/m.
-    states = predict_states(np.zeros(100), PAPER_THETA, PAPER_GRID, PAPER_RHO_JAM, 0.3, 400)
+    states = predict_states(np.zeros(100), PAPER_THETA, PAPER_GRID, 0.3, 400)
     np.testing.assert_allclose(states[-1], 0.3 / 27.0, rtol=1e-9)
     with pytest.raises(ValueError, match="inflow_vps"):
         persistence(-0.1)
     with pytest.raises(ValueError, match=r"rho0: shape \(3,\)"):
-        predict_states(np.zeros(3), PAPER_THETA, PAPER_GRID, PAPER_RHO_JAM, 0.3, 1)
+        predict_states(np.zeros(3), PAPER_THETA, PAPER_GRID, 0.3, 1)
     with pytest.raises(ValueError, match="n_steps"):
-        predict_states(np.zeros(100), PAPER_THETA, PAPER_GRID, PAPER_RHO_JAM, 0.3, -1)
+        predict_states(np.zeros(100), PAPER_THETA, PAPER_GRID, 0.3, -1)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -120,9 +124,9 @@ def test_free_flow_shadow_is_a_straight_line() -> None:
     # All cells free (0.005 veh/m < ρ_cr; inflow 27·0.005 keeps them there): v_e = 27 m/s
     # everywhere, past the exit too, so p(t) = p0 + 27·(t − t0).
     rho0 = np.full(100, 0.005)
-    states = predict_states(rho0, PAPER_THETA, PAPER_GRID, PAPER_RHO_JAM, 27 * 0.005, 400)
+    states = predict_states(rho0, PAPER_THETA, PAPER_GRID, 27 * 0.005, 400)
     p0, t0 = 1234.0, 2400.0
-    res = shadow_trajectory(p0, t0, states, PAPER_GRID, PAPER_THETA, PAPER_RHO_JAM, 9200.0, 60.0)
+    res = shadow_trajectory(p0, t0, states, PAPER_GRID, PAPER_THETA, 9200.0, 60.0)
     k = np.arange(401)
     np.testing.assert_allclose(res.times_s, t0 + 3.0 * k, rtol=1e-15)
     np.testing.assert_allclose(res.positions_m, p0 + 27.0 * 3.0 * k, rtol=1e-12)
@@ -131,7 +135,7 @@ def test_free_flow_shadow_is_a_straight_line() -> None:
     assert res.t_ep_s == pytest.approx(2400.0 + 7966.0 / 27.0, rel=1e-12)
     # Carried 60 s: 1234 + 27·60 = 2854 m, the same as advance_shadow.
     assert res.carried_m == pytest.approx(2854.0, rel=1e-12)
-    adv = advance_shadow(p0, states, PAPER_GRID, PAPER_THETA, PAPER_RHO_JAM, 60.0)
+    adv = advance_shadow(p0, states, PAPER_GRID, PAPER_THETA, 60.0)
     assert adv == res.carried_m
     assert not res.positions_m.flags.writeable
 
@@ -161,7 +165,7 @@ def test_several_crossings_in_one_step() -> None:
     # cell 0 takes 50/10 = 5 s, cell 1 50/25 = 2 s, cell 2 50/50 = 1 s, then 10 − 8 = 2 s in
     # cell 3 at 5 m/s ⇒ 150 + 10 = 160 m. Step 2: 40 m to 200 m at 5 m/s = 8 s, then 2 s at
     # 20 m/s ⇒ 240 m. p_ep = 125 m is passed in cell 2: t = 5 + 2 + 25/50 = 7.5 s.
-    grid = CTMGrid(cell_m=50.0, n_cells=10, step_s=10.0, sag_from_cell=10)
+    grid = dataclasses.replace(GRID, cell_m=50.0, step_s=10.0)
     v = _speeds({0: 10.0, 1: 25.0, 2: 50.0, 3: 5.0}, rows=3)
     res = shadow_from_speeds(0.0, 0.0, v, grid, 20.0, 125.0, carry_s=15.0)
     np.testing.assert_array_equal(res.positions_m, [0.0, 160.0, 240.0])
@@ -178,7 +182,7 @@ def _jam_states(rows: int) -> np.ndarray:
 def test_shadow_slows_in_a_jam() -> None:
     # Free 0-500 m at 20 m/s (25 s), jam 500-800 m at 4 m/s (75 s), free again: p_ep = 900 m is
     # reached 100 s + 100/20 = 105 s after t0 = 100 s ⇒ t_ep = 205 s.
-    res = shadow_trajectory(0.0, 100.0, _jam_states(41), GRID, THETA, RHO_JAM, 900.0)
+    res = shadow_trajectory(0.0, 100.0, _jam_states(41), GRID, THETA, 900.0)
     assert res.t_ep_s == pytest.approx(205.0, rel=1e-12)
     p = res.positions_m
     assert p[8] == pytest.approx(480.0, rel=1e-12)  # 24 s · 20
@@ -191,8 +195,8 @@ def test_shadow_slows_in_a_jam() -> None:
     assert p[34] == pytest.approx(840.0, rel=1e-12)
     assert p[35] == pytest.approx(900.0, rel=1e-12)
     # Carrying over a non-multiple of Δt_s: 26.5 s ⇒ 500 + 4·1.5 = 506 m; 60 s ⇒ 640 m.
-    assert advance_shadow(0.0, _jam_states(41), GRID, THETA, RHO_JAM, 26.5) == pytest.approx(506.0)
-    assert advance_shadow(0.0, _jam_states(41), GRID, THETA, RHO_JAM, 60.0) == pytest.approx(p[20])
+    assert advance_shadow(0.0, _jam_states(41), GRID, THETA, 26.5) == pytest.approx(506.0)
+    assert advance_shadow(0.0, _jam_states(41), GRID, THETA, 60.0) == pytest.approx(p[20])
 
 
 def test_fully_jammed_cell_holds_the_shadow() -> None:
@@ -201,33 +205,33 @@ def test_fully_jammed_cell_holds_the_shadow() -> None:
     # 15 + 200/20 = 25 s.
     states = np.full((11, 10), FREE)
     states[:5, 3] = RHO_JAM
-    res = shadow_trajectory(250.0, 0.0, states, GRID, THETA, RHO_JAM, 500.0)
+    res = shadow_trajectory(250.0, 0.0, states, GRID, THETA, 500.0)
     np.testing.assert_allclose(
         res.positions_m, [250, 300, 300, 300, 300, 300, 360, 420, 480, 540, 600], rtol=1e-12
     )
     assert res.t_ep_s == pytest.approx(25.0, rel=1e-12)
     # Starting inside the jammed cell: no motion until row 5, then 350 + 60 = 410.
-    inside = shadow_trajectory(350.0, 0.0, states, GRID, THETA, RHO_JAM, 500.0)
+    inside = shadow_trajectory(350.0, 0.0, states, GRID, THETA, 500.0)
     np.testing.assert_array_equal(inside.positions_m[:6], 350.0)
     assert inside.positions_m[6] == pytest.approx(410.0, rel=1e-12)
 
 
 def test_t_ep_none_when_not_reached() -> None:
     # Horizon 30 steps = 90 s < 105 s needed: no t_ep; the shadow is at 500 + 4·(90 − 25) = 760.
-    res = shadow_trajectory(0.0, 100.0, _jam_states(31), GRID, THETA, RHO_JAM, 900.0)
+    res = shadow_trajectory(0.0, 100.0, _jam_states(31), GRID, THETA, 900.0)
     assert res.t_ep_s is None
     assert res.positions_m[-1] == pytest.approx(760.0, rel=1e-12)
     # 35 steps = 105 s: p_ep is reached exactly at the end of the horizon (inclusive).
-    res35 = shadow_trajectory(0.0, 100.0, _jam_states(36), GRID, THETA, RHO_JAM, 900.0)
+    res35 = shadow_trajectory(0.0, 100.0, _jam_states(36), GRID, THETA, 900.0)
     assert res35.t_ep_s == pytest.approx(205.0, rel=1e-12)
     # Starting at or beyond p_ep: eq. 16 needs t_ep > t0 ⇒ None.
-    assert shadow_trajectory(900.0, 0.0, _jam_states(5), GRID, THETA, RHO_JAM, 900.0).t_ep_s is None
+    assert shadow_trajectory(900.0, 0.0, _jam_states(5), GRID, THETA, 900.0).t_ep_s is None
     # Carrying beyond the horizon (30·3 = 90 s) is an error; the horizon itself is fine.
     with pytest.raises(ValueError, match="exceeds the prediction horizon 90 s"):
-        advance_shadow(0.0, _jam_states(31), GRID, THETA, RHO_JAM, 90.5)
-    assert advance_shadow(0.0, _jam_states(31), GRID, THETA, RHO_JAM, 90.0) == pytest.approx(760.0)
+        advance_shadow(0.0, _jam_states(31), GRID, THETA, 90.5)
+    assert advance_shadow(0.0, _jam_states(31), GRID, THETA, 90.0) == pytest.approx(760.0)
     with pytest.raises(ValueError, match="p0_m"):
-        shadow_trajectory(-1.0, 0.0, _jam_states(3), GRID, THETA, RHO_JAM, 900.0)
+        shadow_trajectory(-1.0, 0.0, _jam_states(3), GRID, THETA, 900.0)
 
 
 @settings(derandomize=True, max_examples=40, deadline=None)
@@ -238,7 +242,7 @@ def test_t_ep_none_when_not_reached() -> None:
 def test_shadow_matches_fine_time_stepping(p0: float, speeds: list[float]) -> None:
     # 20-m cells, Δt_s = 3 s, up to 30 m/s = 4.5 cells per step, zero-speed cells included. A
     # 1-ms explicit integration (speed of the current cell and row) is within 0.5 m.
-    grid = CTMGrid(cell_m=20.0, n_cells=10, step_s=3.0, sag_from_cell=10)
+    grid = dataclasses.replace(GRID, cell_m=20.0)
     v = np.array(speeds).reshape(4, 10)
     res = shadow_from_speeds(p0, 0.0, v, grid, 30.0, math.inf)
     per_row = 3000

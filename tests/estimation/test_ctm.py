@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -10,88 +11,101 @@ from numpy.typing import NDArray
 
 from jadsumo.estimation.ctm import (
     CTMGrid,
-    FDParams,
-    check_cfl,
+    capacity,
     ctm_step,
     fluxes,
     receiving,
     sending,
+    wave_speed,
 )
 from jadsumo.estimation.ctm_jacobian import ctm_jacobian, ctm_step_jacobian
+from jadsumo.scenario.errors import ScenarioError
+from jadsumo.scenario.schema import Scenario
 from jadsumo.units import VEH_H, VEH_KM
 
-RHO_JAM = 142.9 * VEH_KM
-FD = FDParams(27.0, 23.0 * VEH_KM, 18.0 * VEH_KM, RHO_JAM)
-GRID = CTMGrid.from_road(10_000.0, 100.0, 3.0, 8_600.0)
+GRID = CTMGrid.from_scenario(Scenario())  # the paper's: 10 km of 100-m cells, sag from 8600 m
+RHO_JAM = GRID.rho_jam_vpm
+THETA = np.array(GRID.theta_ini)  # [27 m/s, 23 veh/km, 18 veh/km]
+V_FR = float(THETA[0])
+Q_CAP_SAG = float(capacity(V_FR, THETA[2]))
+W_NOR = float(wave_speed(V_FR, THETA[1], RHO_JAM))
 
 
-def test_fd_params_closed_form() -> None:
+def test_fd_closed_form() -> None:
+    assert GRID.theta_ini == (27.0, 23.0 / 1000, 18.0 / 1000)
+    assert RHO_JAM == 142.9 / 1000
     # q_c = v·ρ_cr: 27 m/s · 23 veh/km = 2235.6 veh/h, · 18 veh/km = 1749.6 veh/h.
-    assert FD.q_cap_nor_vps / VEH_H == pytest.approx(2235.6, rel=1e-12)
-    assert FD.q_cap_sag_vps / VEH_H == pytest.approx(1749.6, rel=1e-12)
+    assert capacity(V_FR, THETA[1]) / VEH_H == pytest.approx(2235.6, rel=1e-12)
+    assert Q_CAP_SAG / VEH_H == pytest.approx(1749.6, rel=1e-12)
     # w = q_c/(ρ_jam − ρ_cr): 18.65 km/h and 14.00 km/h.
-    assert FD.w_nor_mps * 3.6 == pytest.approx(2235.6 / (142.9 - 23.0), rel=1e-12)
-    assert FD.w_sag_mps * 3.6 == pytest.approx(1749.6 / (142.9 - 18.0), rel=1e-12)
-    assert FD.w_nor_mps * 3.6 == pytest.approx(18.646, abs=1e-3)
-    np.testing.assert_array_equal(FDParams.from_theta(FD.theta, RHO_JAM).theta, FD.theta)
+    w_sag = wave_speed(V_FR, THETA[2], RHO_JAM)
+    assert W_NOR * 3.6 == pytest.approx(2235.6 / (142.9 - 23.0), rel=1e-12)
+    assert w_sag * 3.6 == pytest.approx(1749.6 / (142.9 - 18.0), rel=1e-12)
+    assert W_NOR * 3.6 == pytest.approx(18.646, abs=1e-3)
 
 
-def test_grid_from_road() -> None:
+def test_grid_from_scenario() -> None:
     assert (GRID.n_cells, GRID.sag_from_cell) == (100, 86)
+    assert (GRID.cell_m, GRID.step_s) == (100.0, 3.0)
     assert GRID.length_m == 10_000.0
     assert int(GRID.is_sag.sum()) == 14
-    np.testing.assert_array_equal(GRID.rho_cr_cells(FD.theta)[[85, 86]], [23 * VEH_KM, 18 * VEH_KM])
-    assert CTMGrid.from_road(10_000.0, 100.0, 3.0, 10_000.0).is_sag.sum() == 0
+    np.testing.assert_array_equal(GRID.rho_cr_cells(THETA)[[85, 86]], [23 / 1000, 18 / 1000])
+    assert dataclasses.replace(GRID, sag_from_cell=100).is_sag.sum() == 0
+    half = {"ctm.cell_m": 50.0, "ctm.step_s": 1.5, "ctm.sag_cells_from_m": 0.0}
+    grid = CTMGrid.from_scenario(Scenario().replace(half))
+    assert (grid.n_cells, grid.sag_from_cell, int(grid.is_sag.sum())) == (200, 0, 200)
+    assert grid.step_s == 1.5
 
 
 @pytest.mark.parametrize(
-    ("length_m", "cell_m", "sag_m", "field"),
+    ("cell_m", "sag_m", "field"),
     [
-        (10_000.0, 300.0, 8_700.0, "ctm.cell_m"),
-        (10_000.0, 0.0, 8_600.0, "ctm.cell_m"),
-        (10_000.0, 100.0, 8_650.0, "ctm.sag_cells_from_m"),
-        (10_000.0, 100.0, 10_100.0, "ctm.sag_cells_from_m"),
-        (10_000.0, 100.0, -100.0, "ctm.sag_cells_from_m"),
+        (300.0, 8_700.0, "ctm.cell_m"),
+        (0.0, 8_600.0, "ctm.cell_m"),
+        (100.0, 8_650.0, "ctm.sag_cells_from_m"),
+        (100.0, 10_100.0, "ctm.sag_cells_from_m"),
+        (100.0, -100.0, "ctm.sag_cells_from_m"),
     ],
 )
-def test_grid_rejects_non_tiling(length_m: float, cell_m: float, sag_m: float, field: str) -> None:
-    with pytest.raises(ValueError, match=field.replace(".", r"\.")):
-        CTMGrid.from_road(length_m, cell_m, 3.0, sag_m)
+def test_grid_rejects_non_tiling(cell_m: float, sag_m: float, field: str) -> None:
+    """The scenario's validation: the cells tile the road, the sag cells start on a boundary."""
+    with pytest.raises(ScenarioError, match=field.replace(".", r"\.")):
+        Scenario().replace({"ctm.cell_m": cell_m, "ctm.sag_cells_from_m": sag_m})
 
 
 def test_cfl() -> None:
-    check_cfl(GRID, 33.3)  # 99.9 m per step < 100 m
+    """The scenario's validation: v_fr·Δt_s <= Δp_s for the EKF's upper bound of v_fr."""
+    assert Scenario().replace({"estimation.v_fr_max_mps": 33.3}).estimation.v_fr_max_mps == 33.3
     with pytest.raises(
-        ValueError, match=r"ctm\.step_s: v_fr\*step_s = 102 m exceeds cell_m = 100 m"
+        ScenarioError,
+        match=r"estimation\.v_fr_max_mps = 34\.0: must be <= ctm\.cell_m/ctm\.step_s = 33\.33 m/s",
     ):
-        check_cfl(GRID, 34.0)
-    with pytest.raises(ValueError, match=r"need step_s <= 2\.94118 s"):
-        check_cfl(GRID, 34.0)
+        Scenario().replace({"estimation.v_fr_max_mps": 34.0})
 
 
 def test_boundary_fluxes() -> None:
-    rc = GRID.rho_cr_cells(FD.theta)
+    rc = GRID.rho_cr_cells(THETA)
     rho = np.full(GRID.n_cells, 30.0 * VEH_KM)  # congested everywhere
-    f = fluxes(rho, FD.theta, GRID, RHO_JAM, 1.0)
-    r = receiving(rho, FD.v_fr_mps, rc, RHO_JAM)
-    s = sending(rho, FD.v_fr_mps, rc)
+    f = fluxes(rho, THETA, GRID, 1.0)
+    r = receiving(rho, V_FR, rc, RHO_JAM)
+    s = sending(rho, V_FR, rc)
     assert f[0] == r[0] < 1.0  # inflow demand 3600 veh/h limited by the supply of cell 0
-    assert f[-1] == s[-1] == FD.q_cap_sag_vps  # free outflow = sending of the last cell
-    assert fluxes(rho, FD.theta, GRID, RHO_JAM, 0.1)[0] == 0.1
+    assert f[-1] == s[-1] == Q_CAP_SAG  # free outflow = sending of the last cell
+    assert fluxes(rho, THETA, GRID, 0.1)[0] == 0.1
     with pytest.raises(ValueError, match="inflow_vps"):
-        fluxes(rho, FD.theta, GRID, RHO_JAM, math.nan)
+        fluxes(rho, THETA, GRID, math.nan)
 
 
 @pytest.mark.parametrize("sag_m", [10_000.0, 8_600.0])
 def test_homogeneous_steady_state(sag_m: float) -> None:
     """Constant inflow below capacity on an empty road ⇒ ρ = q/v_fr in every cell."""
-    grid = CTMGrid.from_road(10_000.0, 100.0, 3.0, sag_m)
+    grid = dataclasses.replace(GRID, sag_from_cell=round(sag_m / GRID.cell_m))
     q = 1500.0 * VEH_H  # below both capacities (2236 and 1750 veh/h)
     rho = np.zeros(grid.n_cells)
     for _ in range(1000):
-        rho = ctm_step(rho, FD.theta, grid, RHO_JAM, q)
-    np.testing.assert_allclose(rho, q / FD.v_fr_mps, rtol=1e-9, atol=0.0)
-    np.testing.assert_allclose(fluxes(rho, FD.theta, grid, RHO_JAM, q), q, rtol=1e-9)
+        rho = ctm_step(rho, THETA, grid, q)
+    np.testing.assert_allclose(rho, q / V_FR, rtol=1e-9, atol=0.0)
+    np.testing.assert_allclose(fluxes(rho, THETA, grid, q), q, rtol=1e-9)
 
 
 def test_queue_tail_moves_at_shock_speed() -> None:
@@ -99,15 +113,15 @@ def test_queue_tail_moves_at_shock_speed() -> None:
     s = (q_up − q_cap,sag)/(ρ_up − ρ_cong) with ρ_cong the congested normal-cell density
     carrying q_cap,sag (Rankine-Hugoniot)."""
     q_up = 2000.0 * VEH_H
-    rho_up = q_up / FD.v_fr_mps
-    rho_cong = RHO_JAM - FD.q_cap_sag_vps / FD.w_nor_mps
-    speed = (q_up - FD.q_cap_sag_vps) / (rho_up - rho_cong)
+    rho_up = q_up / V_FR
+    rho_cong = RHO_JAM - Q_CAP_SAG / W_NOR
+    speed = (q_up - Q_CAP_SAG) / (rho_up - rho_cong)
     assert speed * 3.6 == pytest.approx(-8.789, abs=1e-3)  # km/h, upstream
-    rho = np.where(GRID.is_sag, FD.rho_cr_sag_vpm, rho_up)  # steady free flow, sag at capacity
+    rho = np.where(GRID.is_sag, THETA[2], rho_up)  # steady free flow, sag at capacity
     mid = 0.5 * (rho_up + rho_cong)
     errors = []
     for k in range(1, 801):  # 40 min
-        rho = ctm_step(rho, FD.theta, GRID, RHO_JAM, q_up)
+        rho = ctm_step(rho, THETA, GRID, q_up)
         if k % 20 == 0:
             tail_m = GRID.edges_m[np.argmax(rho > mid)]
             errors.append(tail_m - (8_600.0 + speed * k * GRID.step_s))
@@ -123,10 +137,10 @@ def test_vehicles_conserved() -> None:
     inflow, outflow = [], []
     for k in range(2400):
         q = (2100.0 if 200 <= k < 1200 else 1000.0) * VEH_H + rng.uniform(0, 300) * VEH_H
-        f = fluxes(rho, FD.theta, GRID, RHO_JAM, q)
+        f = fluxes(rho, THETA, GRID, q)
         inflow.append(f[0] * GRID.step_s)
         outflow.append(f[-1] * GRID.step_s)
-        rho = ctm_step(rho, FD.theta, GRID, RHO_JAM, q)
+        rho = ctm_step(rho, THETA, GRID, q)
         if k == 1100:
             assert rho.max() > 45.0 * VEH_KM  # there is a queue
     on_road = math.fsum(rho * GRID.cell_m)
@@ -185,7 +199,7 @@ def _random_state(regime: str, rng: np.random.Generator) -> tuple[NDArray[np.flo
 
 def _step_x(x: NDArray[np.float64], inflow: float) -> NDArray[np.float64]:
     n = GRID.n_cells
-    return np.concatenate([ctm_step(x[:n], x[n:], GRID, RHO_JAM, inflow), x[n:]])
+    return np.concatenate([ctm_step(x[:n], x[n:], GRID, inflow), x[n:]])
 
 
 @pytest.mark.parametrize("regime", ["free", "capacity", "congested", "mixed"])
@@ -194,7 +208,7 @@ def test_jacobian_matches_central_differences(regime: str) -> None:
     n = GRID.n_cells
     for _ in range(3):
         x, inflow = _random_state(regime, rng)
-        jac = ctm_jacobian(x[:n], x[n:], GRID, RHO_JAM, inflow)
+        jac = ctm_jacobian(x[:n], x[n:], GRID, inflow)
         scale = np.concatenate([np.full(n, 0.02), [27.0, 0.02, 0.02]])
         fd = np.empty_like(jac)
         for j in range(n + 3):
@@ -212,13 +226,13 @@ def test_jacobian_matches_central_differences(regime: str) -> None:
 def test_jacobian_inflow_limited_by_cell0_supply() -> None:
     """f_0 = R_0 when cell 0 cannot receive the inflow: ∂ρ_0'/∂ρ_0 = 1 − c·w_0 (+ outflow)."""
     rho = np.full(GRID.n_cells, 60.0 * VEH_KM)
-    x = np.concatenate([rho, FD.theta])
-    jac = ctm_jacobian(rho, FD.theta, GRID, RHO_JAM, 1.0)
+    x = np.concatenate([rho, THETA])
+    jac = ctm_jacobian(rho, THETA, GRID, 1.0)
     c = GRID.dt_dx
     # f_0 = R_0 and f_1 = R_1 (congested): ρ_0' = ρ_0 + c·(w(ρj − ρ_0) − w(ρj − ρ_1)).
-    assert jac[0, 0] == pytest.approx(1.0 - c * FD.w_nor_mps, rel=1e-12)
-    assert jac[0, 1] == pytest.approx(c * FD.w_nor_mps, rel=1e-12)
+    assert jac[0, 0] == pytest.approx(1.0 - c * W_NOR, rel=1e-12)
+    assert jac[0, 1] == pytest.approx(c * W_NOR, rel=1e-12)
     assert jac[0, GRID.n_cells] == 0.0  # ∂/∂v of R_0 − R_1 cancels for equal densities
-    rho_next, bands = ctm_step_jacobian(rho, FD.theta, GRID, RHO_JAM, 1.0)
+    rho_next, bands = ctm_step_jacobian(rho, THETA, GRID, 1.0)
     np.testing.assert_array_equal(rho_next, _step_x(x, 1.0)[: GRID.n_cells])
     np.testing.assert_array_equal(bands.dense(), jac)

@@ -26,14 +26,16 @@ from jadsumo.estimation.observation import (
     observe_period_mean,
     observe_period_mean_jacobian,
 )
+from jadsumo.scenario.errors import ScenarioError
+from jadsumo.scenario.schema import Scenario
 from jadsumo.units import VEH_H, VEH_KM
 
 FloatArray = NDArray[np.float64]
-RHO_JAM = 142.9 * VEH_KM
+GRID = CTMGrid.from_scenario(Scenario())  # the paper's: 100 cells of 100 m, sag from 8600 m
+RHO_JAM = GRID.rho_jam_vpm
 TRUE = np.array([27.0, 23.0 * VEH_KM, 18.0 * VEH_KM])
 UE = np.array([30.0, 23.0 * VEH_KM, 18.0 * VEH_KM])
 OE = np.array([24.0, 26.0 * VEH_KM, 15.0 * VEH_KM])
-GRID = CTMGrid.from_road(10_000.0, 100.0, 3.0, 8_600.0)
 LAYOUT = LoopLayout.every(GRID, 500.0, l_eff_m=4.0)
 PER = 20  # forecasts per 60-s observation period
 # the paper's eq. 10 read literally, with a constant R: the setting of the reduction tests
@@ -64,9 +66,9 @@ def test_layout_and_observation_numbers() -> None:
     np.testing.assert_array_equal(LAYOUT.occupancy_cell(100)[[0, 1, -1]], [0, 5, 99])
     rho = _queue_state()
     x = np.concatenate([rho, TRUE])
-    y = observe(x, GRID, RHO_JAM, LAYOUT, inflow_vps=0.4)
+    y = observe(x, GRID, LAYOUT, inflow_vps=0.4)
     m = LAYOUT.n_loops
-    f = fluxes(rho, TRUE, GRID, RHO_JAM, 0.4)
+    f = fluxes(rho, TRUE, GRID, 0.4)
     np.testing.assert_array_equal(y[:m], f[LAYOUT.boundary_index])
     assert y[m + 1] == pytest.approx(4.0 * 15.0e-3, rel=1e-12)  # o = L·ρ = 4 m · 15 veh/km = 6 %
     assert y[m + 13] == pytest.approx(4.0 * 49.0e-3, rel=1e-12)  # loop 13 at 6500 m: cell 65
@@ -82,15 +84,15 @@ def test_observation_jacobian_matches_central_differences(state: str) -> None:
     rho = np.full(n, 12.0 * VEH_KM) if state == "free" else _queue_state()
     rho = rho * np.random.default_rng(3).uniform(0.97, 1.03, n)
     x = np.concatenate([rho, TRUE])
-    h = observe_jacobian(x, GRID, RHO_JAM, LAYOUT, 0.3)
+    h = observe_jacobian(x, GRID, LAYOUT, 0.3)
     scale = np.concatenate([np.full(n, 0.02), [27.0, 0.02, 0.02]])
     fd = np.empty_like(h)
     for j in range(n + 3):
         e = np.zeros(n + 3)
         e[j] = 1e-6 * scale[j]
-        fd[:, j] = (
-            observe(x + e, GRID, RHO_JAM, LAYOUT, 0.3) - observe(x - e, GRID, RHO_JAM, LAYOUT, 0.3)
-        ) / (2e-6 * scale[j])
+        fd[:, j] = (observe(x + e, GRID, LAYOUT, 0.3) - observe(x - e, GRID, LAYOUT, 0.3)) / (
+            2e-6 * scale[j]
+        )
     np.testing.assert_allclose(h, fd, rtol=1e-6, atol=1e-9)
     assert np.count_nonzero(h[1]) == 2  # free-flow flow row: ∂/∂ρ_upstream = v, ∂/∂v = ρ
 
@@ -101,23 +103,23 @@ def test_period_mean_observation_jacobian_matches_central_differences(state: str
     rho = np.full(n, 12.0 * VEH_KM) if state == "free" else _queue_state()
     rho = rho * np.random.default_rng(4).uniform(0.97, 1.03, n)
     x = np.concatenate([rho, TRUE])
-    h = observe_period_mean_jacobian(x, GRID, RHO_JAM, LAYOUT, 0.45, PER)
+    h = observe_period_mean_jacobian(x, GRID, LAYOUT, 0.45, PER)
     scale = np.concatenate([np.full(n, 0.02), [27.0, 0.02, 0.02]])
     fd = np.empty_like(h)
     for j in range(n + 3):
         e = np.zeros(n + 3)
         e[j] = 1e-6 * scale[j]
         fd[:, j] = (
-            observe_period_mean(x + e, GRID, RHO_JAM, LAYOUT, 0.45, PER)
-            - observe_period_mean(x - e, GRID, RHO_JAM, LAYOUT, 0.45, PER)
+            observe_period_mean(x + e, GRID, LAYOUT, 0.45, PER)
+            - observe_period_mean(x - e, GRID, LAYOUT, 0.45, PER)
         ) / (2e-6 * scale[j])
     np.testing.assert_allclose(h, fd, rtol=1e-6, atol=1e-8)
     # the period mean of a free-flow state: flows and occupancies of the whole period
-    y = observe_period_mean(x, GRID, RHO_JAM, LAYOUT, 0.45, 1)
-    x1 = np.concatenate([ctm_step(rho, TRUE, GRID, RHO_JAM, 0.45), TRUE])
+    y = observe_period_mean(x, GRID, LAYOUT, 0.45, 1)
+    x1 = np.concatenate([ctm_step(rho, TRUE, GRID, 0.45), TRUE])
     m = LAYOUT.n_loops
-    np.testing.assert_array_equal(y[:m], observe(x, GRID, RHO_JAM, LAYOUT, 0.45)[:m])
-    np.testing.assert_allclose(y[m:], observe(x1, GRID, RHO_JAM, LAYOUT, 0.45)[m:], rtol=1e-15)
+    np.testing.assert_array_equal(y[:m], observe(x, GRID, LAYOUT, 0.45)[:m])
+    np.testing.assert_allclose(y[m:], observe(x1, GRID, LAYOUT, 0.45)[m:], rtol=1e-15)
 
 
 def test_period_mean_accumulators_equal_the_analytic_linearisation() -> None:
@@ -132,20 +134,18 @@ def test_period_mean_accumulators_equal_the_analytic_linearisation() -> None:
     x0 = np.concatenate([_queue_state() * rng.uniform(0.97, 1.03, n), theta0])
     a = rng.normal(size=(n + 3, n + 3))
     p0 = a @ a.T * 1e-6
-    est = EKFEstimator(GRID, RHO_JAM, theta0, LAYOUT, cfg, x0[:n])
+    est = EKFEstimator(GRID, theta0, LAYOUT, cfg, x0[:n])
     est._p = p0.copy()
     phi = np.eye(n + 3)
     x = x0.copy()
     for _ in range(PER):
         est.forecast(0.45)
-        phi = ctm_jacobian(x[:n], x[n:], GRID, RHO_JAM, 0.45) @ phi
-        x[:n] = ctm_step(x[:n], x[n:], GRID, RHO_JAM, 0.45)
+        phi = ctm_jacobian(x[:n], x[n:], GRID, 0.45) @ phi
+        x[:n] = ctm_step(x[:n], x[n:], GRID, 0.45)
     y_hat, c, s = est.predicted_observation()
-    h = observe_period_mean_jacobian(x0, GRID, RHO_JAM, LAYOUT, 0.45, PER)
+    h = observe_period_mean_jacobian(x0, GRID, LAYOUT, 0.45, PER)
     np.testing.assert_allclose(est.state, x, rtol=1e-12)
-    np.testing.assert_allclose(
-        y_hat, observe_period_mean(x0, GRID, RHO_JAM, LAYOUT, 0.45, PER), rtol=1e-12
-    )
+    np.testing.assert_allclose(y_hat, observe_period_mean(x0, GRID, LAYOUT, 0.45, PER), rtol=1e-12)
     for got, want in ((c, phi @ p0 @ h.T), (s, h @ p0 @ h.T)):
         np.testing.assert_allclose(got, want, rtol=0, atol=1e-10 * np.abs(want).max())
 
@@ -157,17 +157,17 @@ def test_period_mean_accumulators_equal_the_analytic_linearisation() -> None:
 def test_compiled_forecast_equals_dense_reference(sag_m: float) -> None:
     """One forecast from a random SPD P and random period accumulators: the compiled kernel
     and the dense numpy reference give the same state, P, C, Cov(D) and mean outputs."""
-    grid = CTMGrid.from_road(10_000.0, 100.0, 3.0, sag_m)
+    grid = dataclasses.replace(GRID, sag_from_cell=round(sag_m / GRID.cell_m))
     rng = np.random.default_rng(5)
     m = LAYOUT.n_loops
     a = rng.normal(size=(103 + 2 * m, 103 + 2 * m))
     joint = a @ a.T * 1e-5
     for rho in (_queue_state(), rng.uniform(0, RHO_JAM, 100), np.full(100, 5.0 * VEH_KM)):
-        sens = flux_sensitivities(rho, TRUE, grid, RHO_JAM, 0.6)
+        sens = flux_sensitivities(rho, TRUE, grid, 0.6)
         f = bands_from_sensitivities(sens, grid).dense()
-        np.testing.assert_array_equal(f, ctm_jacobian(rho, TRUE, grid, RHO_JAM, 0.6))
+        np.testing.assert_array_equal(f, ctm_jacobian(rho, TRUE, grid, 0.6))
         ests = [
-            EKFEstimator(grid, RHO_JAM, TRUE, LAYOUT, EstimationConfig(), rho, structured=s)
+            EKFEstimator(grid, TRUE, LAYOUT, EstimationConfig(), rho, structured=s)
             for s in (True, False)
         ]
         for est in ests:
@@ -179,7 +179,7 @@ def test_compiled_forecast_equals_dense_reference(sag_m: float) -> None:
         fast, dense = ests
         np.testing.assert_array_equal(fast.state, dense.state)
         np.testing.assert_array_equal(
-            fast.densities, np.clip(ctm_step(rho, TRUE, grid, RHO_JAM, 0.6), 0, RHO_JAM)
+            fast.densities, np.clip(ctm_step(rho, TRUE, grid, 0.6), 0, RHO_JAM)
         )
         for name in ("_p", "_acc_c", "_acc_s", "_acc_y"):
             got, want = getattr(fast, name), getattr(dense, name)
@@ -191,8 +191,8 @@ def test_compiled_forecast_equals_dense_reference(sag_m: float) -> None:
 
 def test_structured_and_dense_ekf_agree_over_a_run() -> None:
     cfg = EstimationConfig()
-    fast = EKFEstimator(GRID, RHO_JAM, UE, LAYOUT, cfg, _queue_state())
-    dense = EKFEstimator(GRID, RHO_JAM, UE, LAYOUT, cfg, _queue_state(), structured=False)
+    fast = EKFEstimator(GRID, UE, LAYOUT, cfg, _queue_state())
+    dense = EKFEstimator(GRID, UE, LAYOUT, cfg, _queue_state(), structured=False)
     y, mask = _synthetic_period(_queue_state(), TRUE, 0.55)
     for _ in range(3):
         for est in (fast, dense):
@@ -206,10 +206,9 @@ def test_structured_and_dense_ekf_agree_over_a_run() -> None:
 def test_analysis_without_forecasts_uses_the_instantaneous_h() -> None:
     y, mask = _synthetic_period(_queue_state(), TRUE, 0.5)
     cfg = EstimationConfig()
-    mean = EKFEstimator(GRID, RHO_JAM, UE, LAYOUT, cfg, _queue_state())
+    mean = EKFEstimator(GRID, UE, LAYOUT, cfg, _queue_state())
     inst = EKFEstimator(
         GRID,
-        RHO_JAM,
         UE,
         LAYOUT,
         dataclasses.replace(cfg, observation="instantaneous"),
@@ -224,7 +223,7 @@ def test_analysis_without_forecasts_uses_the_instantaneous_h() -> None:
 def _synthetic_period(
     rho: FloatArray, theta: FloatArray, q: float
 ) -> tuple[FloatArray, NDArray[np.bool_]]:
-    y = observe(np.concatenate([rho, theta]), GRID, RHO_JAM, LAYOUT, q)
+    y = observe(np.concatenate([rho, theta]), GRID, LAYOUT, q)
     return y * 1.02, np.ones(y.size, dtype=bool)
 
 
@@ -233,13 +232,13 @@ def _synthetic_period(
 
 def test_forecast_mean_is_the_ctm_and_open_loop_ignores_data() -> None:
     rho0 = _queue_state()
-    ekf = EKFEstimator(GRID, RHO_JAM, UE, LAYOUT, EstimationConfig(), rho0)
-    ol = OpenLoopEstimator(GRID, RHO_JAM, UE, LAYOUT, EstimationConfig(), rho0)
+    ekf = EKFEstimator(GRID, UE, LAYOUT, EstimationConfig(), rho0)
+    ol = OpenLoopEstimator(GRID, UE, LAYOUT, EstimationConfig(), rho0)
     rho = rho0.copy()
     for q in (0.5, np.nan, 0.3):  # NaN inflow: persistence of the last one
         for est in (ekf, ol):
             est.forecast(q)
-        rho = ctm_step(rho, UE, GRID, RHO_JAM, 0.5 if np.isnan(q) else q)
+        rho = ctm_step(rho, UE, GRID, 0.5 if np.isnan(q) else q)
     np.testing.assert_array_equal(ekf.densities, rho)
     np.testing.assert_array_equal(ol.densities, rho)
     y, mask = _synthetic_period(rho0, TRUE, 0.3)
@@ -262,7 +261,7 @@ def test_free_flow_ekf_with_frozen_parameters_equals_linear_kalman_filter() -> N
     n, m, v, c, q = GRID.n_cells, LAYOUT.n_loops, TRUE[0], GRID.dt_dx, 1000.0 * VEH_H
     rng = np.random.default_rng(11)
     rho0 = rng.uniform(5, 15, n) * VEH_KM
-    ekf = EKFEstimator(GRID, RHO_JAM, TRUE, LAYOUT, cfg, rho0)
+    ekf = EKFEstimator(GRID, TRUE, LAYOUT, cfg, rho0)
     # Plain KF: ρ' = Aρ + B·q with A = (1 − c·v)I + c·v·(subdiagonal), B = c·e_0.
     a = (1 - c * v) * np.eye(n) + c * v * np.eye(n, k=-1)
     b = LAYOUT.boundary_index
@@ -306,7 +305,7 @@ def test_free_flow_period_mean_ekf_equals_kalman_filter_on_the_augmented_state()
     n, m, v, c, q = GRID.n_cells, LAYOUT.n_loops, TRUE[0], GRID.dt_dx, 1000.0 * VEH_H
     rng = np.random.default_rng(12)
     rho0 = rng.uniform(5, 15, n) * VEH_KM
-    ekf = EKFEstimator(GRID, RHO_JAM, TRUE, LAYOUT, cfg, rho0)
+    ekf = EKFEstimator(GRID, TRUE, LAYOUT, cfg, rho0)
     a = (1 - c * v) * np.eye(n) + c * v * np.eye(n, k=-1)
     b_in = np.zeros(n)
     b_in[0] = c
@@ -360,7 +359,7 @@ class _CTMFilterpyEKF(ExtendedKalmanFilter):
     def predict_x(self, u: object = 0) -> None:
         n = GRID.n_cells
         x = self.x
-        self.x = np.concatenate([ctm_step(x[:n], x[n:], GRID, RHO_JAM, self.inflow), x[n:]])
+        self.x = np.concatenate([ctm_step(x[:n], x[n:], GRID, self.inflow), x[n:]])
 
 
 def test_ekf_equals_filterpy_extended_kalman_filter_on_a_nonlinear_case() -> None:
@@ -369,7 +368,7 @@ def test_ekf_equals_filterpy_extended_kalman_filter_on_a_nonlinear_case() -> Non
     n, m = GRID.n_cells, LAYOUT.n_loops
     rho0 = _queue_state()
     theta0 = np.array([26.0, 22.0 * VEH_KM, 17.0 * VEH_KM])
-    ours = EKFEstimator(GRID, RHO_JAM, theta0, LAYOUT, cfg, rho0)
+    ours = EKFEstimator(GRID, theta0, LAYOUT, cfg, rho0)
     ref = _CTMFilterpyEKF(dim_x=n + 3, dim_z=2 * m)
     ref.x = np.concatenate([rho0, theta0])
     ref.P = cfg.initial_covariance(n)
@@ -380,12 +379,12 @@ def test_ekf_equals_filterpy_extended_kalman_filter_on_a_nonlinear_case() -> Non
     q = 0.55
     for period in range(6):
         for _ in range(PER):
-            ref.F = ctm_jacobian(ref.x[:n], ref.x[n:], GRID, RHO_JAM, q)
+            ref.F = ctm_jacobian(ref.x[:n], ref.x[n:], GRID, q)
             ref.inflow = q
             ref.predict()
             ours.forecast(q)
-            truth = ctm_step(truth, TRUE, GRID, RHO_JAM, q)
-        y = observe(np.concatenate([truth, TRUE]), GRID, RHO_JAM, LAYOUT, q)
+            truth = ctm_step(truth, TRUE, GRID, q)
+        y = observe(np.concatenate([truth, TRUE]), GRID, LAYOUT, q)
         y = y + rng.normal(0, 1, 2 * m) * np.sqrt(r_diag)
         mask = np.ones(2 * m, dtype=bool)
         mask[[7, m + 3]] = period % 2 == 0  # drop a flow and an occupancy every other period
@@ -393,8 +392,8 @@ def test_ekf_equals_filterpy_extended_kalman_filter_on_a_nonlinear_case() -> Non
         ours.analyse(y, mask)
         ref.update(
             y[use],
-            lambda x, u=use: observe_jacobian(x, GRID, RHO_JAM, LAYOUT, q)[u],
-            lambda x, u=use: observe(x, GRID, RHO_JAM, LAYOUT, q)[u],
+            lambda x, u=use: observe_jacobian(x, GRID, LAYOUT, q)[u],
+            lambda x, u=use: observe(x, GRID, LAYOUT, q)[u],
             R=np.diag(r_diag[use]),
         )
         assert np.all((ref.x[:n] > 0) & (ref.x[:n] < RHO_JAM))  # no clamping involved
@@ -412,7 +411,7 @@ class _PeriodMeanFilterpyEKF(ExtendedKalmanFilter):
     def predict_x(self, u: object = 0) -> None:
         n, m = GRID.n_cells, LAYOUT.n_loops
         x = self.x[: n + 3]
-        f = fluxes(x[:n], x[n:], GRID, RHO_JAM, self.inflow)
+        f = fluxes(x[:n], x[n:], GRID, self.inflow)
         rho = x[:n] + GRID.dt_dx * (f[:-1] - f[1:])
         d = self.x[n + 3 :].copy()
         d[:m] += f[LAYOUT.boundary_index] / PER
@@ -428,30 +427,30 @@ def test_period_mean_ekf_equals_filterpy_ekf_on_the_augmented_state() -> None:
     dim = n + 3
     rho0 = _queue_state()
     theta0 = np.array([26.0, 22.0 * VEH_KM, 17.0 * VEH_KM])
-    ours = EKFEstimator(GRID, RHO_JAM, theta0, LAYOUT, cfg, rho0)
+    ours = EKFEstimator(GRID, theta0, LAYOUT, cfg, rho0)
     ref = _PeriodMeanFilterpyEKF(dim_x=dim + 2 * m, dim_z=2 * m)
     ref.x = np.concatenate([rho0, theta0, np.zeros(2 * m)])
     ref.P = np.zeros((dim + 2 * m,) * 2)
     ref.P[:dim, :dim] = cfg.initial_covariance(n)
-    h_occ = observe_jacobian(ref.x[:dim], GRID, RHO_JAM, LAYOUT, 0.0)[m:]  # constant rows
+    h_occ = observe_jacobian(ref.x[:dim], GRID, LAYOUT, 0.0)[m:]  # constant rows
     g = np.vstack([np.eye(dim), np.zeros((m, dim)), h_occ / PER])
     ref.Q = g @ np.diag(cfg.process_noise_diag(GRID)) @ g.T
     rng = np.random.default_rng(2)
     truth = _queue_state()
     q = 0.55
     for period in range(6):
-        y = observe_period_mean(np.concatenate([truth, TRUE]), GRID, RHO_JAM, LAYOUT, q, PER)
+        y = observe_period_mean(np.concatenate([truth, TRUE]), GRID, LAYOUT, q, PER)
         for _ in range(PER):
             x = ref.x[:dim]
-            f = ctm_jacobian(x[:n], x[n:], GRID, RHO_JAM, q)
+            f = ctm_jacobian(x[:n], x[n:], GRID, q)
             ref.F = np.eye(dim + 2 * m)
             ref.F[:dim, :dim] = f
-            ref.F[dim : dim + m, :dim] = observe_jacobian(x, GRID, RHO_JAM, LAYOUT, q)[:m] / PER
+            ref.F[dim : dim + m, :dim] = observe_jacobian(x, GRID, LAYOUT, q)[:m] / PER
             ref.F[dim + m :, :dim] = h_occ @ f / PER
             ref.inflow = q
             ref.predict()
             ours.forecast(q)
-            truth = ctm_step(truth, TRUE, GRID, RHO_JAM, q)
+            truth = ctm_step(truth, TRUE, GRID, q)
         y = y + rng.normal(0, 1, 2 * m) * np.sqrt(cfg.measurement_noise_diag(m, y[m:]))
         mask = np.ones(2 * m, dtype=bool)
         mask[[7, m + 3]] = period % 2 == 0  # drop a flow and an occupancy every other period
@@ -477,7 +476,7 @@ def test_period_mean_ekf_equals_filterpy_ekf_on_the_augmented_state() -> None:
 
 
 def _prior(layout: LoopLayout) -> EKFEstimator:
-    est = EKFEstimator(GRID, RHO_JAM, UE, layout, EstimationConfig(), _queue_state())
+    est = EKFEstimator(GRID, UE, layout, EstimationConfig(), _queue_state())
     for _ in range(PER):
         est.forecast(0.5)
     return est
@@ -554,17 +553,16 @@ def test_config_noise_matrices() -> None:
 
 def test_estimator_guards() -> None:
     cfg = EstimationConfig()
-    with pytest.raises(ValueError, match=r"ctm\.step_s: .*CFL"):
-        EKFEstimator(GRID, RHO_JAM, TRUE, LAYOUT, dataclasses.replace(cfg, v_fr_max_mps=40.0))
-    with pytest.raises(ValueError, match=r"ctm\.v_fr_mps: initial value 35"):
-        EKFEstimator(GRID, RHO_JAM, [35.0, 0.023, 0.018], LAYOUT, cfg)
+    # the CFL condition and θ_0 inside the bounds are the scenario's (validated once, there)
+    with pytest.raises(ScenarioError, match=r"estimation\.v_fr_max_mps = 40\.0: .*CFL"):
+        Scenario().replace({"estimation.v_fr_max_mps": 40.0})
+    with pytest.raises(ScenarioError, match=r"ctm\.v_fr_mps = 35\.0: must be in \[estimation"):
+        Scenario().replace({"ctm.v_fr_mps": 35.0})
     with pytest.raises(ValueError, match=r"estimation\.method"):
-        make_estimator("ukf", GRID, RHO_JAM, TRUE, LAYOUT, cfg)
+        make_estimator("ukf", GRID, TRUE, LAYOUT, cfg)
     assert set(ESTIMATORS) == {"ekf", "open-loop"}
-    assert isinstance(make_estimator("ekf", GRID, RHO_JAM, TRUE, LAYOUT, cfg), EKFEstimator)
-    assert isinstance(
-        make_estimator("open-loop", GRID, RHO_JAM, TRUE, LAYOUT, cfg), OpenLoopEstimator
-    )
+    assert isinstance(make_estimator("ekf", GRID, TRUE, LAYOUT, cfg), EKFEstimator)
+    assert isinstance(make_estimator("open-loop", GRID, TRUE, LAYOUT, cfg), OpenLoopEstimator)
 
 
 def test_bench_estimator_reports_timings() -> None:
@@ -594,8 +592,8 @@ def _twin_truth() -> tuple[tuple[FloatArray, ...], tuple[FloatArray, ...]]:
         q = (1200.0 if k < 10 else 2000.0 if k < 50 else 1100.0) * VEH_H + rng.normal(0, 50) * VEH_H
         flow, occ = np.zeros(m), np.zeros(m)
         for _ in range(PER):
-            flow += fluxes(rho, TRUE, GRID, RHO_JAM, q)[b] / PER
-            rho = ctm_step(rho, TRUE, GRID, RHO_JAM, q)
+            flow += fluxes(rho, TRUE, GRID, q)[b] / PER
+            rho = ctm_step(rho, TRUE, GRID, q)
             occ += LAYOUT.l_eff_m * rho[cell] / PER
         y = np.concatenate(
             [flow + rng.normal(0, DATA_FLOW_SD, m), occ + rng.normal(0, DATA_OCC_SD, m)]
@@ -607,7 +605,7 @@ def _twin_truth() -> tuple[tuple[FloatArray, ...], tuple[FloatArray, ...]]:
 
 def _twin_run(method: str, theta0: FloatArray) -> tuple[float, FloatArray, list[float]]:
     data, truth = _twin_truth()
-    est = make_estimator(method, GRID, RHO_JAM, theta0, LAYOUT, EstimationConfig())
+    est = make_estimator(method, GRID, theta0, LAYOUT, EstimationConfig())
     sq, thetas, min_eig = [], [], []
     mask = np.ones(2 * LAYOUT.n_loops, dtype=bool)
     for y, rho in zip(data, truth, strict=True):
