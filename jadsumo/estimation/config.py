@@ -3,7 +3,8 @@
 Noise levels (measurement sd of flows [veh/s] and occupancies [fraction], process sd of the
 densities [veh/m] per Δt_s, random walks of θ = [v_fr (m/s), ρ_cr,nor, ρ_cr,sag (veh/m)] per
 ΔT_m), initial uncertainty, parameter bounds and the observation operator, plus the matrices
-built from them: Q (eq. 9), P_0 and R (eq. 12), all diagonal. The defaults are **proposed**
+built from them: Q (eq. 9), P_0 and R (eq. 12), all diagonal; built from the scenario by
+:meth:`EstimationConfig.from_scenario`. The defaults (the scenario's) are **proposed**
 (assumptions; reference/models.md §4 gives the ranges); see :class:`EstimationConfig` for what
 they rest on. The estimators themselves are in :mod:`jadsumo.estimation.ekf` and
 :mod:`jadsumo.estimation.base`.
@@ -12,7 +13,7 @@ they rest on. The estimators themselves are in :mod:`jadsumo.estimation.ekf` and
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
@@ -20,7 +21,8 @@ from numpy.typing import ArrayLike
 
 from jadsumo.estimation.ctm import CTMGrid
 from jadsumo.numeric import FloatArray
-from jadsumo.units import VEH_H, VEH_KM
+from jadsumo.scenario.schema import Scenario
+from jadsumo.units import pct_to_fraction, veh_h_to_si, veh_km_to_si
 
 __all__ = ["OBSERVATIONS", "EstimationConfig"]
 
@@ -28,6 +30,13 @@ __all__ = ["OBSERVATIONS", "EstimationConfig"]
 @dataclass(frozen=True)
 class EstimationConfig:
     """EKF noise levels, initial uncertainty and parameter bounds (SI units).
+
+    The estimator's one parameter type: :meth:`from_scenario` builds it from the scenario's
+    ``[estimation]`` (and ``detectors.period_s``), whose ranges and cross-field rules (bounds
+    inside the CFL limit and below ρ_jam, θ_0 inside the bounds) are checked by
+    :func:`jadsumo.scenario.validation.validate`; its defaults are those of
+    :class:`jadsumo.scenario.schema.Estimation`. ``occupancy_sd_rel`` and ``observation`` are
+    not scenario fields: the runs use their defaults here, tests and studies may replace them.
 
     All defaults are **proposed** (assumptions, not from the paper), inside the ranges of
     models.md §4. They were chosen on SUMO truth (ci-breakdown seeds 1-3 and the default
@@ -37,11 +46,10 @@ class EstimationConfig:
 
     * ``observation = "period-mean"``: h is the mean of the model's loop outputs over the
       period (:mod:`jadsumo.estimation.observation`), like the 60-s loop data. Against those data
-      the
-      instantaneous h(x) of eq. 10 has a representation error of ≈ 320 veh/h rms in the flows
-      and 1.2 %-points in the occupancies while the road fills (ci-breakdown seed 1, open loop
-      with the proper parameters, first 10 min; period mean: 140 veh/h and 0.6 %-points); it
-      drove v_fr from 27 to 24.2 m/s within 3 min and left it at 25.5 m/s (loops: 26.9).
+      the instantaneous h(x) of eq. 10 has a representation error of ≈ 320 veh/h rms in the
+      flows and 1.2 %-points in the occupancies while the road fills (ci-breakdown seed 1, open
+      loop with the proper parameters, first 10 min; period mean: 140 veh/h and 0.6 %-points);
+      it drove v_fr from 27 to 24.2 m/s within 3 min and left it at 25.5 m/s (loops: 26.9).
     * Occupancy sd ``sqrt(occupancy_sd² + (occupancy_sd_rel·ô)²)``, ô the predicted occupancy:
       the 60-s loop occupancy differs from L·(Edie density of its cell) by 0.2-0.4 %-points in
       free flow and ≈ 0.15-0.3·o at 12-30 % (narrow stop-and-go waves inside one cell). This
@@ -54,68 +62,78 @@ class EstimationConfig:
       models.md ranges): 200-300 veh/h and 0.5-1 veh/km were worse in congestion on every run
       checked; the random walks and the initial parameter sd made no difference.
 
-    Attributes:
-        flow_sd_vps: Flow measurement sd [veh/s] (150 veh/h).
-        occupancy_sd: Occupancy measurement sd, constant part [fraction] (1.0 %-points).
-        occupancy_sd_rel: Occupancy measurement sd, part proportional to the predicted
-            occupancy [-] (0.2).
-        density_process_sd_vpm: Density process noise sd per forecast step [veh/m] (2 veh/km).
-        v_fr_walk_sd_mps: Random-walk sd of v_fr per observation period [m/s] (0.1).
+    Attributes (the scenario field each comes from, and its default, in brackets):
+        flow_sd_vps: Flow measurement sd [veh/s] (``flow_sd_veh_h``, 150 veh/h).
+        occupancy_sd: Occupancy measurement sd, constant part [fraction]
+            (``occupancy_sd_pct``, 1.0 %-points).
+        density_process_sd_vpm: Density process noise sd per forecast step [veh/m]
+            (``density_process_sd_veh_km``, 2 veh/km).
+        v_fr_walk_sd_mps: Random-walk sd of v_fr per observation period [m/s]
+            (``v_fr_walk_sd_mps``, 0.1).
         rho_cr_walk_sd_vpm: Random-walk sd of each ρ_cr per observation period [veh/m]
-            (0.1 veh/km).
-        density_init_sd_vpm: Initial density sd [veh/m] (5 veh/km).
-        v_fr_init_sd_mps: Initial v_fr sd [m/s] (1.5).
-        rho_cr_init_sd_vpm: Initial ρ_cr sd [veh/m] (2.5 veh/km).
+            (``rho_cr_walk_sd_veh_km``, 0.1 veh/km).
+        density_init_sd_vpm: Initial density sd [veh/m] (``density_init_sd_veh_km``, 5 veh/km).
+        v_fr_init_sd_mps: Initial v_fr sd [m/s] (``v_fr_init_sd_mps``, 1.5).
+        rho_cr_init_sd_vpm: Initial ρ_cr sd [veh/m] (``rho_cr_init_sd_veh_km``, 2.5 veh/km).
         v_fr_min_mps, v_fr_max_mps: Bounds of v_fr [m/s] (15, 33.3); the upper one must satisfy
             the CFL condition v_fr·Δt_s <= Δp_s.
-        rho_cr_min_vpm, rho_cr_max_vpm: Bounds of both ρ_cr [veh/m] (10, 40 veh/km); the upper
-            one must be < ρ_jam.
-        observation_period_s: ΔT_m [s] (60); random-walk variances per forecast step are scaled
-            by Δt_s/ΔT_m.
+        rho_cr_min_vpm, rho_cr_max_vpm: Bounds of both ρ_cr [veh/m] (``rho_cr_min_veh_km``,
+            ``rho_cr_max_veh_km``: 10, 40 veh/km); the upper one must be < ρ_jam.
+        observation_period_s: ΔT_m [s] (``detectors.period_s``, 60); random-walk variances per
+            forecast step are scaled by Δt_s/ΔT_m.
+        occupancy_sd_rel: Occupancy measurement sd, part proportional to the predicted
+            occupancy [-] (not a scenario field; 0.2, >= 0).
         observation: ``"period-mean"`` (default) or ``"instantaneous"`` (h(x) at the analysis
-            time, eq. 10 read literally).
+            time, eq. 10 read literally); not a scenario field.
     """
 
-    flow_sd_vps: float = 150.0 * VEH_H
-    occupancy_sd: float = 0.01
+    flow_sd_vps: float
+    occupancy_sd: float
+    density_process_sd_vpm: float
+    v_fr_walk_sd_mps: float
+    rho_cr_walk_sd_vpm: float
+    density_init_sd_vpm: float
+    v_fr_init_sd_mps: float
+    rho_cr_init_sd_vpm: float
+    v_fr_min_mps: float
+    v_fr_max_mps: float
+    rho_cr_min_vpm: float
+    rho_cr_max_vpm: float
+    observation_period_s: float
     occupancy_sd_rel: float = 0.2
-    density_process_sd_vpm: float = 2.0 * VEH_KM
-    v_fr_walk_sd_mps: float = 0.1
-    rho_cr_walk_sd_vpm: float = 0.1 * VEH_KM
-    density_init_sd_vpm: float = 5.0 * VEH_KM
-    v_fr_init_sd_mps: float = 1.5
-    rho_cr_init_sd_vpm: float = 2.5 * VEH_KM
-    v_fr_min_mps: float = 15.0
-    v_fr_max_mps: float = 33.3
-    rho_cr_min_vpm: float = 10.0 * VEH_KM
-    rho_cr_max_vpm: float = 40.0 * VEH_KM
-    observation_period_s: float = 60.0
     observation: Literal["period-mean", "instantaneous"] = "period-mean"
 
     def __post_init__(self) -> None:
-        for f in fields(self):
-            value = getattr(self, f.name)
-            if f.name == "observation":
-                if value not in OBSERVATIONS:
-                    raise ValueError(
-                        f"estimation.observation: {value!r}, must be one of {list(OBSERVATIONS)}"
-                    )
-                continue
-            strict = f.name in ("flow_sd_vps", "occupancy_sd", "observation_period_s")
-            if not math.isfinite(value) or value < 0 or (strict and value == 0):
-                raise ValueError(
-                    f"estimation.{f.name}: {value!r}, must be {'> 0' if strict else '>= 0'}"
-                )
-        if not 0 < self.v_fr_min_mps < self.v_fr_max_mps:
+        # the two settings that are not scenario fields (those are validated with the scenario)
+        if not (math.isfinite(self.occupancy_sd_rel) and self.occupancy_sd_rel >= 0):
             raise ValueError(
-                f"estimation.v_fr_min_mps: {self.v_fr_min_mps!r}, must be in "
-                f"(0, v_fr_max_mps = {self.v_fr_max_mps!r})"
+                f"estimation.occupancy_sd_rel: {self.occupancy_sd_rel!r}, must be >= 0"
             )
-        if not 0 < self.rho_cr_min_vpm < self.rho_cr_max_vpm:
+        if self.observation not in OBSERVATIONS:
             raise ValueError(
-                f"estimation.rho_cr_min_vpm: {self.rho_cr_min_vpm!r}, must be in "
-                f"(0, rho_cr_max_vpm = {self.rho_cr_max_vpm!r})"
+                f"estimation.observation: {self.observation!r}, must be one of {list(OBSERVATIONS)}"
             )
+
+    @classmethod
+    def from_scenario(cls, scenario: Scenario) -> EstimationConfig:
+        """The estimator's settings in SI units from the scenario's ``[estimation]`` and
+        ``detectors.period_s``."""
+        e = scenario.estimation
+        return cls(
+            flow_sd_vps=veh_h_to_si(e.flow_sd_veh_h),
+            occupancy_sd=pct_to_fraction(e.occupancy_sd_pct),
+            density_process_sd_vpm=veh_km_to_si(e.density_process_sd_veh_km),
+            v_fr_walk_sd_mps=e.v_fr_walk_sd_mps,
+            rho_cr_walk_sd_vpm=veh_km_to_si(e.rho_cr_walk_sd_veh_km),
+            density_init_sd_vpm=veh_km_to_si(e.density_init_sd_veh_km),
+            v_fr_init_sd_mps=e.v_fr_init_sd_mps,
+            rho_cr_init_sd_vpm=veh_km_to_si(e.rho_cr_init_sd_veh_km),
+            v_fr_min_mps=e.v_fr_min_mps,
+            v_fr_max_mps=e.v_fr_max_mps,
+            rho_cr_min_vpm=veh_km_to_si(e.rho_cr_min_veh_km),
+            rho_cr_max_vpm=veh_km_to_si(e.rho_cr_max_veh_km),
+            observation_period_s=scenario.detectors.period_s,
+        )
 
     @property
     def lower(self) -> FloatArray:

@@ -37,6 +37,7 @@ from jadsumo.estimation.ctm_jacobian import bands_from_sensitivities, flux_sensi
 from jadsumo.estimation.ekf_kernel import ekf_forecast
 from jadsumo.estimation.observation import LoopLayout, ObservationModel, observe
 from jadsumo.numeric import FloatArray
+from jadsumo.scenario.schema import Scenario
 from jadsumo.units import VEH_H, VEH_KM
 
 __all__ = [
@@ -280,7 +281,7 @@ def bench_estimator(n_cells: int = 100, periods: int = 50) -> dict[str, Any]:
     grid = CTMGrid(100.0, n_cells, 3.0, int(0.86 * n_cells), 142.9 * VEH_KM, paper)
     true_theta = np.array(paper)
     layout = LoopLayout.every(grid, 500.0 if n_cells % 5 == 0 else grid.cell_m, 4.0)
-    config = EstimationConfig()
+    config = EstimationConfig.from_scenario(Scenario())
     per = round(config.observation_period_s / grid.step_s)
     rng = np.random.default_rng(0)
     rho = np.zeros(n_cells)

@@ -26,29 +26,9 @@ from jadsumo.estimation.ekf import make_estimator
 from jadsumo.estimation.observation import LoopLayout
 from jadsumo.numeric import FloatArray
 from jadsumo.scenario.schema import Scenario
-from jadsumo.units import pct_to_fraction, si_to_veh_km, veh_h_to_si, veh_km_to_si
+from jadsumo.units import pct_to_fraction, si_to_veh_km, veh_h_to_si
 
 PARAMETERS = ("v_fr_mps", "rho_cr_nor_veh_km", "rho_cr_sag_veh_km")
-
-
-def estimation_config(scenario: Scenario) -> EstimationConfig:
-    """The estimator's settings in SI units from the scenario's ``[estimation]``."""
-    e = scenario.estimation
-    return EstimationConfig(
-        flow_sd_vps=veh_h_to_si(e.flow_sd_veh_h),
-        occupancy_sd=pct_to_fraction(e.occupancy_sd_pct),
-        density_process_sd_vpm=veh_km_to_si(e.density_process_sd_veh_km),
-        v_fr_walk_sd_mps=e.v_fr_walk_sd_mps,
-        rho_cr_walk_sd_vpm=veh_km_to_si(e.rho_cr_walk_sd_veh_km),
-        density_init_sd_vpm=veh_km_to_si(e.density_init_sd_veh_km),
-        v_fr_init_sd_mps=e.v_fr_init_sd_mps,
-        rho_cr_init_sd_vpm=veh_km_to_si(e.rho_cr_init_sd_veh_km),
-        v_fr_min_mps=e.v_fr_min_mps,
-        v_fr_max_mps=e.v_fr_max_mps,
-        rho_cr_min_vpm=veh_km_to_si(e.rho_cr_min_veh_km),
-        rho_cr_max_vpm=veh_km_to_si(e.rho_cr_max_veh_km),
-        observation_period_s=scenario.detectors.period_s,
-    )
 
 
 @dataclass
@@ -75,7 +55,7 @@ class PeriodicEstimation:
             self.grid,
             self.grid.theta_ini,
             self.layout,
-            estimation_config(scenario),
+            EstimationConfig.from_scenario(scenario),
         )
         self.forecasts_per_period = round(scenario.detectors.period_s / scenario.ctm.step_s)
         self.records: list[_Record] = []

@@ -103,7 +103,10 @@ class Detectors:
 
 @dataclass(frozen=True)
 class CTM:
-    """The estimator's sag CTM; ``v_fr_mps`` and the critical densities are the initial values."""
+    """The estimator's sag CTM; ``v_fr_mps`` and the critical densities are the initial values.
+
+    In SI units for the CTM: :meth:`jadsumo.estimation.ctm.CTMGrid.from_scenario`.
+    """
 
     cell_m: float = 100.0
     step_s: float = 3.0
@@ -116,7 +119,11 @@ class CTM:
 
 @dataclass(frozen=True)
 class Estimation:
-    """EKF settings (noise levels are proposed defaults, see reference/models.md §4)."""
+    """EKF settings (noise levels are proposed defaults, see reference/models.md §4).
+
+    In SI units for the estimator, and what the defaults rest on:
+    :class:`jadsumo.estimation.config.EstimationConfig`.
+    """
 
     method: Literal["ekf", "open-loop"] = "ekf"
     flow_sd_veh_h: float = 150.0

@@ -36,10 +36,11 @@ RHO_JAM = GRID.rho_jam_vpm
 TRUE = np.array([27.0, 23.0 * VEH_KM, 18.0 * VEH_KM])
 UE = np.array([30.0, 23.0 * VEH_KM, 18.0 * VEH_KM])
 OE = np.array([24.0, 26.0 * VEH_KM, 15.0 * VEH_KM])
+CONFIG = EstimationConfig.from_scenario(Scenario())  # the defaults
 LAYOUT = LoopLayout.every(GRID, 500.0, l_eff_m=4.0)
 PER = 20  # forecasts per 60-s observation period
 # the paper's eq. 10 read literally, with a constant R: the setting of the reduction tests
-INSTANT = dataclasses.replace(EstimationConfig(), observation="instantaneous", occupancy_sd_rel=0.0)
+INSTANT = dataclasses.replace(CONFIG, observation="instantaneous", occupancy_sd_rel=0.0)
 
 
 def _assert_cov_close(actual: FloatArray, desired: FloatArray, tol: float) -> None:
@@ -126,7 +127,7 @@ def test_period_mean_accumulators_equal_the_analytic_linearisation() -> None:
     """Q = 0: the EKF's ŷ, Cov(x_N, ŷ) and Cov(ŷ) after a period are h̄(x0), Φ P0 H̄^T and
     H̄ P0 H̄^T with H̄ = ∂h̄/∂x0 and Φ = F_N−1…F_0 (a queue at the sag, joint parameters)."""
     cfg = dataclasses.replace(
-        EstimationConfig(), density_process_sd_vpm=0.0, v_fr_walk_sd_mps=0.0, rho_cr_walk_sd_vpm=0.0
+        CONFIG, density_process_sd_vpm=0.0, v_fr_walk_sd_mps=0.0, rho_cr_walk_sd_vpm=0.0
     )
     n = GRID.n_cells
     rng = np.random.default_rng(8)
@@ -166,10 +167,7 @@ def test_compiled_forecast_equals_dense_reference(sag_m: float) -> None:
         sens = flux_sensitivities(rho, TRUE, grid, 0.6)
         f = bands_from_sensitivities(sens, grid).dense()
         np.testing.assert_array_equal(f, ctm_jacobian(rho, TRUE, grid, 0.6))
-        ests = [
-            EKFEstimator(grid, TRUE, LAYOUT, EstimationConfig(), rho, structured=s)
-            for s in (True, False)
-        ]
+        ests = [EKFEstimator(grid, TRUE, LAYOUT, CONFIG, rho, structured=s) for s in (True, False)]
         for est in ests:
             est._p = joint[:103, :103].copy()
             est._acc_c = joint[:103, 103:].copy()
@@ -190,7 +188,7 @@ def test_compiled_forecast_equals_dense_reference(sag_m: float) -> None:
 
 
 def test_structured_and_dense_ekf_agree_over_a_run() -> None:
-    cfg = EstimationConfig()
+    cfg = CONFIG
     fast = EKFEstimator(GRID, UE, LAYOUT, cfg, _queue_state())
     dense = EKFEstimator(GRID, UE, LAYOUT, cfg, _queue_state(), structured=False)
     y, mask = _synthetic_period(_queue_state(), TRUE, 0.55)
@@ -205,7 +203,7 @@ def test_structured_and_dense_ekf_agree_over_a_run() -> None:
 
 def test_analysis_without_forecasts_uses_the_instantaneous_h() -> None:
     y, mask = _synthetic_period(_queue_state(), TRUE, 0.5)
-    cfg = EstimationConfig()
+    cfg = CONFIG
     mean = EKFEstimator(GRID, UE, LAYOUT, cfg, _queue_state())
     inst = EKFEstimator(
         GRID,
@@ -232,8 +230,8 @@ def _synthetic_period(
 
 def test_forecast_mean_is_the_ctm_and_open_loop_ignores_data() -> None:
     rho0 = _queue_state()
-    ekf = EKFEstimator(GRID, UE, LAYOUT, EstimationConfig(), rho0)
-    ol = OpenLoopEstimator(GRID, UE, LAYOUT, EstimationConfig(), rho0)
+    ekf = EKFEstimator(GRID, UE, LAYOUT, CONFIG, rho0)
+    ol = OpenLoopEstimator(GRID, UE, LAYOUT, CONFIG, rho0)
     rho = rho0.copy()
     for q in (0.5, np.nan, 0.3):  # NaN inflow: persistence of the last one
         for est in (ekf, ol):
@@ -295,7 +293,7 @@ def test_free_flow_period_mean_ekf_equals_kalman_filter_on_the_augmented_state()
     loop outputs of the period (reset after each analysis), with the occupancy R taken from
     the predicted D (the default, occupancy-dependent R)."""
     cfg = dataclasses.replace(
-        EstimationConfig(),
+        CONFIG,
         v_fr_init_sd_mps=0.0,
         rho_cr_init_sd_vpm=0.0,
         v_fr_walk_sd_mps=0.0,
@@ -422,7 +420,7 @@ class _PeriodMeanFilterpyEKF(ExtendedKalmanFilter):
 def test_period_mean_ekf_equals_filterpy_ekf_on_the_augmented_state() -> None:
     """Queue at the sag, joint parameter estimation, period-mean h and the occupancy-dependent
     R: our x and P equal filterpy's EKF on z = [x, D] (D reset after each analysis)."""
-    cfg = dataclasses.replace(EstimationConfig(), density_process_sd_vpm=1.0 * VEH_KM)
+    cfg = dataclasses.replace(CONFIG, density_process_sd_vpm=1.0 * VEH_KM)
     n, m = GRID.n_cells, LAYOUT.n_loops
     dim = n + 3
     rho0 = _queue_state()
@@ -476,7 +474,7 @@ def test_period_mean_ekf_equals_filterpy_ekf_on_the_augmented_state() -> None:
 
 
 def _prior(layout: LoopLayout) -> EKFEstimator:
-    est = EKFEstimator(GRID, UE, layout, EstimationConfig(), _queue_state())
+    est = EKFEstimator(GRID, UE, layout, CONFIG, _queue_state())
     for _ in range(PER):
         est.forecast(0.5)
     return est
@@ -526,8 +524,22 @@ def test_all_missing_skips_the_analysis() -> None:
 # --- configuration and registry ---------------------------------------------------------------
 
 
+def test_config_from_scenario_in_si_units() -> None:
+    c = CONFIG
+    assert (c.flow_sd_vps, c.occupancy_sd, c.occupancy_sd_rel) == (150 / 3600, 0.01, 0.2)
+    assert (c.density_process_sd_vpm, c.density_init_sd_vpm) == (0.002, 0.005)
+    assert (c.v_fr_walk_sd_mps, c.rho_cr_walk_sd_vpm) == (0.1, 0.0001)
+    assert (c.v_fr_init_sd_mps, c.rho_cr_init_sd_vpm) == (1.5, 0.0025)
+    assert (c.v_fr_min_mps, c.v_fr_max_mps) == (15.0, 33.3)
+    assert (c.rho_cr_min_vpm, c.rho_cr_max_vpm) == (0.01, 0.04)
+    assert (c.observation_period_s, c.observation) == (60.0, "period-mean")
+    s = Scenario().replace({"detectors.period_s": 30.0, "estimation.occupancy_sd_pct": 2.0})
+    assert EstimationConfig.from_scenario(s).observation_period_s == 30.0
+    assert EstimationConfig.from_scenario(s).occupancy_sd == 0.02
+
+
 def test_config_noise_matrices() -> None:
-    cfg = EstimationConfig()
+    cfg = CONFIG
     q = cfg.process_noise_diag(GRID)
     np.testing.assert_allclose(q[:100], (2.0 * VEH_KM) ** 2, rtol=1e-15)
     np.testing.assert_allclose(q[100:], np.array([0.1, 1e-4, 1e-4]) ** 2 * 3.0 / 60.0, rtol=1e-12)
@@ -541,18 +553,19 @@ def test_config_noise_matrices() -> None:
     assert r_occ[21 + 3] == pytest.approx(0.01**2 + (0.2 * 0.25) ** 2, rel=1e-12)
     np.testing.assert_array_equal(np.delete(r_occ, 21 + 3), np.delete(r, 21 + 3))
     assert cfg.observation == "period-mean"
-    with pytest.raises(ValueError, match=r"estimation\.flow_sd_vps"):
-        EstimationConfig(flow_sd_vps=0.0)
-    with pytest.raises(ValueError, match=r"estimation\.v_fr_walk_sd_mps"):
-        EstimationConfig(v_fr_walk_sd_mps=-0.1)
+    # the scenario's fields are validated with the scenario, the two others here
+    with pytest.raises(ScenarioError, match=r"estimation\.flow_sd_veh_h = 0\.0: must be > 0"):
+        Scenario().replace({"estimation.flow_sd_veh_h": 0.0})
+    with pytest.raises(ScenarioError, match=r"estimation\.v_fr_walk_sd_mps = -0\.1"):
+        Scenario().replace({"estimation.v_fr_walk_sd_mps": -0.1})
     with pytest.raises(ValueError, match=r"estimation\.occupancy_sd_rel"):
-        EstimationConfig(occupancy_sd_rel=-0.1)
+        dataclasses.replace(cfg, occupancy_sd_rel=-0.1)
     with pytest.raises(ValueError, match=r"estimation\.observation"):
-        EstimationConfig(observation="smoothed")  # type: ignore[arg-type]
+        dataclasses.replace(cfg, observation="smoothed")  # type: ignore[arg-type]
 
 
 def test_estimator_guards() -> None:
-    cfg = EstimationConfig()
+    cfg = CONFIG
     # the CFL condition and θ_0 inside the bounds are the scenario's (validated once, there)
     with pytest.raises(ScenarioError, match=r"estimation\.v_fr_max_mps = 40\.0: .*CFL"):
         Scenario().replace({"estimation.v_fr_max_mps": 40.0})
@@ -605,7 +618,7 @@ def _twin_truth() -> tuple[tuple[FloatArray, ...], tuple[FloatArray, ...]]:
 
 def _twin_run(method: str, theta0: FloatArray) -> tuple[float, FloatArray, list[float]]:
     data, truth = _twin_truth()
-    est = make_estimator(method, GRID, theta0, LAYOUT, EstimationConfig())
+    est = make_estimator(method, GRID, theta0, LAYOUT, CONFIG)
     sq, thetas, min_eig = [], [], []
     mask = np.ones(2 * LAYOUT.n_loops, dtype=bool)
     for y, rho in zip(data, truth, strict=True):
