@@ -9,7 +9,8 @@ start); afterwards its position is carried from period to period along the previ
 (the paper: only the AbV's initial position is given). Every control step Δt_c,
 :meth:`JADController.acceleration` applies eqs. 17-21. Until the first prediction the AbV drives by
 IDM+ (mode "free"); if the shadow does not reach p_ep within the horizon the JAD law's fallback
-applies (``JADParams.fallback``) and the run's log says so.
+applies (:attr:`JADController.fallback`) and the run's log says so. The law's parameters are
+the scenario's ``[jad]``; its desired speed is ``driver.v_des_mps``.
 """
 
 from __future__ import annotations
@@ -21,27 +22,13 @@ from dataclasses import dataclass
 import pandas as pd
 
 from jadsumo.control.forecast import predict_states
-from jadsumo.control.law import JADParams, Mode, abv_acceleration
+from jadsumo.control.law import Fallback, Mode, abv_acceleration
 from jadsumo.control.shadow import ShadowResult
 from jadsumo.control.shadow import shadow_trajectory as walk_shadow
 from jadsumo.estimation.periodic import PeriodicEstimation
 from jadsumo.scenario.schema import Scenario
 
 log = logging.getLogger(__name__)
-
-
-def jad_params(scenario: Scenario) -> JADParams:
-    j = scenario.jad
-    return JADParams(
-        p_jst_m=j.p_jst_m,
-        p_jen_m=j.p_jen_m,
-        p_ep_m=j.p_ep_m,
-        a_si_min_mps2=j.a_si_min_mps2,
-        a_si_max_mps2=j.a_si_max_mps2,
-        v_si_min_mps=j.v_si_min_mps,
-        v_des_mps=scenario.driver.v_des_mps,
-        control_step_s=j.control_step_s,
-    )
 
 
 @dataclass
@@ -54,11 +41,15 @@ class Prediction:
 class JADController:
     """Predicts t_ep once per period and commands the AbV every control step."""
 
+    fallback: Fallback = "idm"
+    """What the AbV does on [p_jst, p_jen] while there is no prediction
+    (:data:`jadsumo.control.law.Fallback`)."""
+
     def __init__(self, scenario: Scenario, estimation: PeriodicEstimation) -> None:
         self.scenario = scenario
         self.est = estimation
-        self.params = jad_params(scenario)
-        self.horizon_steps = math.ceil(scenario.jad.horizon_s / scenario.ctm.step_s)
+        self.jad = scenario.jad
+        self.horizon_steps = math.ceil(self.jad.horizon_s / scenario.ctm.step_s)
         self.period_s = scenario.detectors.period_s
         self.started = False
         self.finished = False
@@ -73,11 +64,11 @@ class JADController:
         chainage if it is on the road, else None."""
         if self.finished:
             return
-        if self.started and (abv_pos_m is None or abv_pos_m > self.params.p_jen_m):
+        if self.started and (abv_pos_m is None or abv_pos_m > self.jad.p_jen_m):
             self.finished = True  # slow-in is over (fast-out or gone): no more predictions
             return
         if not self.started:
-            if abv_pos_m is None or abv_pos_m < self.params.p_jst_m:
+            if abv_pos_m is None or abv_pos_m < self.jad.p_jst_m:
                 return
             self.started = True
             shadow = abv_pos_m  # JAD start: the only time the AbV's own position is used
@@ -90,16 +81,16 @@ class JADController:
             est.densities, est.theta, grid, self.est.last_inflow_vps, self.horizon_steps
         )
         res = walk_shadow(
-            shadow, t_s, states, grid, est.theta, self.params.p_ep_m, carry_s=self.period_s
+            shadow, t_s, states, grid, est.theta, self.jad.p_ep_m, carry_s=self.period_s
         )
         self._last = res
         if res.t_ep_s is not None:
             self.t_ep = res.t_ep_s
-        elif shadow < self.params.p_ep_m:
+        elif shadow < self.jad.p_ep_m:
             msg = (
                 f"t = {t_s:g} s: the shadow (at {shadow:.0f} m) does not reach p_ep = "
-                f"{self.params.p_ep_m:g} m within the {self.scenario.jad.horizon_s:g} s "
-                f"horizon; fallback: {self.params.fallback}"
+                f"{self.jad.p_ep_m:g} m within the {self.jad.horizon_s:g} s "
+                f"horizon; fallback: {self.fallback}"
             )
             log.warning(msg)
             self.warnings.append(msg)
@@ -111,10 +102,18 @@ class JADController:
         self, t_s: float, pos_m: float, v_mps: float, a_des: float
     ) -> tuple[float, Mode]:
         """The AbV's acceleration [m/s²] for the next control step (eq. 17)."""
-        a, mode = abv_acceleration(
-            pos_m, v_mps, t_s, self.t_ep, a_des, self.params, active=self.started
+        v_des = self.scenario.driver.v_des_mps
+        return abv_acceleration(
+            pos_m,
+            v_mps,
+            t_s,
+            self.t_ep,
+            a_des,
+            self.jad,
+            v_des,
+            active=self.started,
+            fallback=self.fallback,
         )
-        return a, mode
 
     def record(self, t_s: float, pos_m: float, v_mps: float, v_cmd: float, mode: str) -> None:
         self.abv_rows.append((t_s, pos_m, v_mps, v_cmd, mode))

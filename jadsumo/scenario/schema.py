@@ -147,6 +147,7 @@ class JAD:
     ``abv`` puts the absorbing vehicle on the road (departing at ``abv_depart_s``, driving by
     IDM+ unless ``enabled``); ``enabled`` lets the controller drive it. A JAD run is paired with
     its no-JAD twin (same scenario with ``enabled = false``) for the true absorbing end time.
+    The control law (:mod:`jadsumo.control.law`) takes this section itself as its parameters.
     """
 
     enabled: bool = False

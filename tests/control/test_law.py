@@ -12,11 +12,13 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from jadsumo.analysis.outcome import OUTCOME_TOLERANCE_S, classify_outcome, held_up_time
+from jadsumo.control.controller import JADController
 from jadsumo.control.forecast import equilibrium_speed, persistence, predict_states
-from jadsumo.control.law import JADParams, abv_acceleration, jad_acceleration, slow_in_speed
+from jadsumo.control.law import abv_acceleration, jad_acceleration, slow_in_speed
 from jadsumo.control.shadow import advance_shadow, shadow_from_speeds, shadow_trajectory
 from jadsumo.estimation.ctm import CTMGrid, ctm_step, wave_speed
-from jadsumo.scenario.schema import Scenario
+from jadsumo.scenario.errors import ScenarioError
+from jadsumo.scenario.schema import JAD, Driver, Scenario
 from jadsumo.units import VEH_KM
 
 # Paper set-up: 10 km, Δp_s = 100 m, Δt_s = 3 s, sag cells from 8600 m; θ = [27, 23, 18 veh/km].
@@ -34,7 +36,8 @@ GRID = CTMGrid(100.0, n_cells=10, step_s=3.0, sag_from_cell=10, rho_jam_vpm=RHO_
 FREE = 0.01  # ρ < ρ_cr ⇒ v_e = 20 m/s
 JAM = 0.075  # v_e = 4·(0.15 − 0.075)/0.075 = 4 m/s
 
-PARAMS = JADParams()  # paper values
+PARAMS = JAD()  # paper values
+V_DES = Driver().v_des_mps  # 27 m/s
 
 
 # ---------------------------------------------------------------------------------------------
@@ -265,16 +268,25 @@ def test_shadow_matches_fine_time_stepping(p0: float, speeds: list[float]) -> No
 def test_params_defaults_and_validation() -> None:
     assert (PARAMS.p_jst_m, PARAMS.p_jen_m, PARAMS.p_ep_m) == (0.0, 8900.0, 9200.0)
     assert (PARAMS.a_si_min_mps2, PARAMS.a_si_max_mps2) == (-1.0, 1.0)
-    assert (PARAMS.v_si_min_mps, PARAMS.v_des_mps, PARAMS.control_step_s) == (5.0, 27.0, 0.1)
-    assert PARAMS.fallback == "idm"
-    with pytest.raises(ValueError, match="p_jst_m < p_jen_m < p_ep_m"):
-        JADParams(p_ep_m=8800.0)
-    with pytest.raises(ValueError, match="a_si_min_mps2 < 0 < a_si_max_mps2"):
-        JADParams(a_si_min_mps2=0.5)
-    with pytest.raises(ValueError, match=r"jad\.v_si_min_mps"):
-        JADParams(v_si_min_mps=30.0)
+    assert (PARAMS.v_si_min_mps, V_DES, PARAMS.control_step_s) == (5.0, 27.0, 0.1)
+    assert JADController.fallback == "idm"
+    # the parameters are the scenario's [jad], validated with the scenario
+    with pytest.raises(ScenarioError, match=r"jad\.p_ep_m = 8800\.0: must be in \(jad\.p_jen_m"):
+        Scenario().replace({"jad.p_ep_m": 8800.0})
+    with pytest.raises(
+        ScenarioError, match=r"jad\.p_jst_m = 9000\.0: must be in \[0, jad\.p_jen_m"
+    ):
+        Scenario().replace({"jad.p_jst_m": 9000.0})
+    with pytest.raises(ScenarioError, match=r"jad\.a_si_min_mps2 = 0\.5: must be in \[-10, 0\)"):
+        Scenario().replace({"jad.a_si_min_mps2": 0.5})
+    with pytest.raises(ScenarioError, match=r"jad\.a_si_max_mps2 = -1\.0: must be in \(0, 10\]"):
+        Scenario().replace({"jad.a_si_max_mps2": -1.0})
+    with pytest.raises(ScenarioError, match=r"jad\.v_si_min_mps = 30\.0: must be in \(0, 27\]"):
+        Scenario().replace({"jad.v_si_min_mps": 30.0})
+    with pytest.raises(ScenarioError, match=r"jad\.control_step_s = 0\.0: must be in \(0, 60\]"):
+        Scenario().replace({"jad.control_step_s": 0.0})
     with pytest.raises(ValueError, match=r"jad\.fallback"):
-        JADParams(fallback="stop")  # type: ignore[arg-type]
+        abv_acceleration(1000.0, 25.0, 100.0, None, 0.3, PARAMS, V_DES, fallback="x")  # type: ignore[arg-type]
 
 
 def test_slow_in_speed_hand_values() -> None:
@@ -290,23 +302,23 @@ def test_slow_in_speed_hand_values() -> None:
 
 def test_jad_acceleration_hand_values() -> None:
     # v = 25, v_si = 20.5, Δt_c = 0.1: a_si = −4.5/0.1 = −45 ⇒ max(−45, −1, −250) = −1.
-    assert jad_acceleration(25.0, 20.5, 0.3, PARAMS, 0.1) == -1.0
+    assert jad_acceleration(25.0, 20.5, 0.3, PARAMS, V_DES, 0.1) == -1.0
     # v = 10: a_si = 105 ⇒ min(105, 1, (27 − 10)/0.1 = 170) = 1.
-    assert jad_acceleration(10.0, 20.5, 0.3, PARAMS, 0.1) == 1.0
+    assert jad_acceleration(10.0, 20.5, 0.3, PARAMS, V_DES, 0.1) == 1.0
     # v = 26.95, v_si = 27: a_si = 0.5 = (v_des − v)/Δt_c < 1 ⇒ 0.5 (lands on v_des).
-    assert jad_acceleration(26.95, 27.0, 0.3, PARAMS, 0.1) == pytest.approx(0.5, rel=1e-9)
+    assert jad_acceleration(26.95, 27.0, 0.3, PARAMS, V_DES, 0.1) == pytest.approx(0.5, rel=1e-9)
     # v = 0.05, v_si = 0: a_si = −0.5 = −v/Δt_c > a_si_min ⇒ −0.5 (stops exactly at 0).
-    assert jad_acceleration(0.05, 0.0, 0.3, PARAMS, 0.1) == pytest.approx(-0.5, rel=1e-9)
+    assert jad_acceleration(0.05, 0.0, 0.3, PARAMS, V_DES, 0.1) == pytest.approx(-0.5, rel=1e-9)
     # v_si = v ⇒ temp = 0; a_des >= 0 ignored, a_des < 0 wins.
-    assert jad_acceleration(20.0, 20.0, 0.7, PARAMS, 0.1) == 0.0
-    assert jad_acceleration(20.0, 20.0, -0.5, PARAMS, 0.1) == -0.5
+    assert jad_acceleration(20.0, 20.0, 0.7, PARAMS, V_DES, 0.1) == 0.0
+    assert jad_acceleration(20.0, 20.0, -0.5, PARAMS, V_DES, 0.1) == -0.5
     # Crash avoidance (eq. 18): leader brakes a_des = −3 < temp = −1 ⇒ −3; a_des = −0.5 > −1 ⇒ −1;
     # positive a_des below temp = +1 is not used ⇒ +1.
-    assert jad_acceleration(25.0, 20.5, -3.0, PARAMS, 0.1) == -3.0
-    assert jad_acceleration(25.0, 20.5, -0.5, PARAMS, 0.1) == -1.0
-    assert jad_acceleration(10.0, 20.5, 0.2, PARAMS, 0.1) == 1.0
+    assert jad_acceleration(25.0, 20.5, -3.0, PARAMS, V_DES, 0.1) == -3.0
+    assert jad_acceleration(25.0, 20.5, -0.5, PARAMS, V_DES, 0.1) == -1.0
+    assert jad_acceleration(10.0, 20.5, 0.2, PARAMS, V_DES, 0.1) == 1.0
     # dt_c defaults to params.control_step_s = 0.1.
-    assert jad_acceleration(25.0, 20.5, 0.3, PARAMS) == -1.0
+    assert jad_acceleration(25.0, 20.5, 0.3, PARAMS, V_DES) == -1.0
 
 
 @settings(derandomize=True, max_examples=300, deadline=None)
@@ -321,36 +333,45 @@ def test_jad_acceleration_hand_values() -> None:
 def test_control_law_bounds(
     p: float, v: float, t: float, lead: float, a_des: float, dt: float
 ) -> None:
-    v_si = slow_in_speed(p, t, t + lead, PARAMS.p_ep_m, PARAMS.v_des_mps, PARAMS.v_si_min_mps)
-    assert PARAMS.v_si_min_mps <= v_si <= PARAMS.v_des_mps  # eq. 21
-    a = jad_acceleration(v, v_si, a_des, PARAMS, dt)  # a_des >= 0: eq. 18 gives temp
+    v_si = slow_in_speed(p, t, t + lead, PARAMS.p_ep_m, V_DES, PARAMS.v_si_min_mps)
+    assert PARAMS.v_si_min_mps <= v_si <= V_DES  # eq. 21
+    a = jad_acceleration(v, v_si, a_des, PARAMS, V_DES, dt)  # a_des >= 0: eq. 18 gives temp
     assert PARAMS.a_si_min_mps2 <= a <= PARAMS.a_si_max_mps2  # eq. 19 bounds
     v_next = v + a * dt
     tol = 1e-9
-    assert -tol <= v_next <= PARAMS.v_des_mps + tol  # eq. 19 speed box [0, v_des]
+    assert -tol <= v_next <= V_DES + tol  # eq. 19 speed box [0, v_des]
     assert min(v, v_si) - tol <= v_next <= max(v, v_si) + tol  # no overshoot of v_si
     # With a braking leader the result is min(a_des, temp): never above either.
-    a_crash = jad_acceleration(v, v_si, -a_des - 1e-3, PARAMS, dt)
+    a_crash = jad_acceleration(v, v_si, -a_des - 1e-3, PARAMS, V_DES, dt)
     assert a_crash == min(-a_des - 1e-3, a)
 
 
 def test_abv_acceleration_modes() -> None:
-    params = JADParams(p_jst_m=500.0)
+    params = dataclasses.replace(PARAMS, p_jst_m=500.0)
     # Inside [p_jst, p_jen] with t_ep = 500 s: v_si = 20.5 (above), v = 25 ⇒ −1, "slow-in".
-    assert abv_acceleration(1000.0, 25.0, 100.0, 500.0, 0.3, params) == (-1.0, "slow-in")
-    assert abv_acceleration(500.0, 25.0, 100.0, 500.0, 0.3, params)[1] == "slow-in"  # p = p_jst
-    assert abv_acceleration(8900.0, 25.0, 100.0, 500.0, 0.3, params)[1] == "slow-in"  # p = p_jen
+    assert abv_acceleration(1000.0, 25.0, 100.0, 500.0, 0.3, params, V_DES) == (-1.0, "slow-in")
+    assert (
+        abv_acceleration(500.0, 25.0, 100.0, 500.0, 0.3, params, V_DES)[1] == "slow-in"
+    )  # p = p_jst
+    assert (
+        abv_acceleration(8900.0, 25.0, 100.0, 500.0, 0.3, params, V_DES)[1] == "slow-in"
+    )  # p = p_jen
     # Outside: a = a_des.
-    assert abv_acceleration(499.0, 25.0, 100.0, 500.0, 0.3, params) == (0.3, "free")
-    assert abv_acceleration(8900.5, 25.0, 100.0, 500.0, 0.3, params) == (0.3, "fast-out")
-    assert abv_acceleration(1000.0, 25.0, 100.0, 500.0, 0.3, params, active=False) == (0.3, "free")
+    assert abv_acceleration(499.0, 25.0, 100.0, 500.0, 0.3, params, V_DES) == (0.3, "free")
+    assert abv_acceleration(8900.5, 25.0, 100.0, 500.0, 0.3, params, V_DES) == (0.3, "fast-out")
+    assert abv_acceleration(1000.0, 25.0, 100.0, 500.0, 0.3, params, V_DES, active=False) == (
+        0.3,
+        "free",
+    )
     # No prediction: fallback "idm" drives by IDM+; "hold" keeps the speed (0, or a_des < 0).
-    assert abv_acceleration(1000.0, 25.0, 100.0, None, 0.3, params) == (0.3, "free")
-    hold = JADParams(fallback="hold")
-    assert abv_acceleration(1000.0, 25.0, 100.0, None, 0.3, hold) == (0.0, "hold")
-    assert abv_acceleration(1000.0, 25.0, 100.0, None, -2.0, hold) == (-2.0, "hold")
+    assert abv_acceleration(1000.0, 25.0, 100.0, None, 0.3, params, V_DES) == (0.3, "free")
+    no_prediction = (1000.0, 25.0, 100.0, None)
+    hold = abv_acceleration(*no_prediction, 0.3, PARAMS, V_DES, fallback="hold")
+    assert hold == (0.0, "hold")
+    hold = abv_acceleration(*no_prediction, -2.0, PARAMS, V_DES, fallback="hold")
+    assert hold == (-2.0, "hold")
     # Late (t_ep < t): v_si = v_des = 27 ⇒ from 25 m/s min(20, 1, 20) = +1.
-    assert abv_acceleration(1000.0, 25.0, 600.0, 500.0, 0.3, params) == (1.0, "slow-in")
+    assert abv_acceleration(1000.0, 25.0, 600.0, 500.0, 0.3, params, V_DES) == (1.0, "slow-in")
 
 
 # ---------------------------------------------------------------------------------------------
