@@ -10,7 +10,9 @@ start); afterwards its position is carried from period to period along the previ
 :meth:`JADController.acceleration` applies eqs. 17-21. Until the first prediction the AbV drives by
 IDM+ (mode "free"); if the shadow does not reach p_ep within the horizon the JAD law's fallback
 applies (:attr:`JADController.fallback`) and the run's log says so. The law's parameters are
-the scenario's ``[jad]``; its desired speed is ``driver.v_des_mps``.
+the scenario's ``[jad]``; its desired speed is the one in force at the control step
+(:func:`jadsumo.truth.drivers.driver_at`: ``driver.v_des_mps``, or a later
+``driver.v_des_after_mps`` after a mid-run change such as rain).
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ from jadsumo.control.shadow import ShadowResult
 from jadsumo.control.shadow import shadow_trajectory as walk_shadow
 from jadsumo.estimation.periodic import PeriodicEstimation
 from jadsumo.scenario.schema import Scenario
+from jadsumo.truth.drivers import driver_at
 
 log = logging.getLogger(__name__)
 
@@ -101,8 +104,9 @@ class JADController:
     def acceleration(
         self, t_s: float, pos_m: float, v_mps: float, a_des: float
     ) -> tuple[float, Mode]:
-        """The AbV's acceleration [m/s²] for the next control step (eq. 17)."""
-        v_des = self.scenario.driver.v_des_mps
+        """The AbV's acceleration [m/s²] for the next control step (eq. 17), with the desired
+        speed in force at ``t_s``."""
+        v_des = driver_at(self.scenario, t_s).v_des_mps
         return abv_acceleration(
             pos_m,
             v_mps,

@@ -17,6 +17,7 @@ from jadsumo.control.forecast import equilibrium_speed, persistence, predict_sta
 from jadsumo.control.law import abv_acceleration, jad_acceleration, slow_in_speed
 from jadsumo.control.shadow import advance_shadow, shadow_from_speeds, shadow_trajectory
 from jadsumo.estimation.ctm import CTMGrid, ctm_step, wave_speed
+from jadsumo.estimation.periodic import PeriodicEstimation
 from jadsumo.scenario.errors import ScenarioError
 from jadsumo.scenario.schema import JAD, Driver, Scenario
 from jadsumo.units import VEH_KM
@@ -372,6 +373,23 @@ def test_abv_acceleration_modes() -> None:
     assert hold == (-2.0, "hold")
     # Late (t_ep < t): v_si = v_des = 27 ⇒ from 25 m/s min(20, 1, 20) = +1.
     assert abv_acceleration(1000.0, 25.0, 600.0, 500.0, 0.3, params, V_DES) == (1.0, "slow-in")
+
+
+def test_controller_uses_the_desired_speed_in_force() -> None:
+    """A mid-run driver change (rain: v_des 27 → 24.3 m/s at 1200 s) caps eqs. 19 and 21 at
+    the new v_des from the change on, as it does the AbV's own IDM+."""
+    rain = {"change_at_s": [1200.0], "T_after_s": [1.4], "v_des_after_mps": [24.3]}
+    s = Scenario().replace({f"driver.{k}": v for k, v in rain.items()})
+    jad = JADController(s, PeriodicEstimation(s))
+    jad.started, jad.t_ep = True, 900.0  # late (t_ep <= t): v_si = v_des (eq. 21)
+    # v = 24.25: before the change a_si = (27 − 24.25)/0.1 ⇒ a_si_max = 1; after it
+    # (24.3 − 24.25)/0.1 = 0.5 = (v_des − v)/Δt_c (eq. 19, lands on the new v_des).
+    assert jad.acceleration(1199.9, 1000.0, 24.25, 0.3) == (1.0, "slow-in")
+    a, mode = jad.acceleration(1200.0, 1000.0, 24.25, 0.3)
+    assert mode == "slow-in" and a == pytest.approx(0.5, rel=1e-9)
+    # v = 25 (above the new v_des): +1 before the change, −1 (a_si_min) after it.
+    assert jad.acceleration(1000.0, 1000.0, 25.0, 0.3) == (1.0, "slow-in")
+    assert jad.acceleration(1500.0, 1000.0, 25.0, 0.3) == (-1.0, "slow-in")
 
 
 # ---------------------------------------------------------------------------------------------
