@@ -1,17 +1,19 @@
-"""The shadow trajectory: state prediction and the absorbing end time t_ep (paper eqs. 13-16).
+"""The shadow trajectory and the absorbing end time t_ep (paper eqs. 13-16).
 
 Pure numpy, no SUMO import (paper §III-B; reference/models.md §5). The control law that uses
-t_ep is :mod:`jadsumo.control.law`, which re-exports every public name of this module.
+t_ep is :mod:`jadsumo.control.law`.
 
 At the current time t (just after an analysis of the estimator) the CTM is run forward from the
-estimate (:func:`predict_states`, future inflow from an :class:`InflowForecast`, default
-:func:`persistence` of the last measured entrance flow). A virtual, uncontrolled AbV (the
-*shadow*) moves through the predicted cells at the equilibrium speed ``v_e,i = q(ρ_i)/ρ_i`` of
-its cell (:func:`equilibrium_speed`), the cell's speed at the start of each step Δt_s holding for
-the whole step and the step being split at cell boundaries (:func:`shadow_trajectory`). The
-predicted absorbing end time ``t_ep`` is when the shadow reaches the fixed absorbing end point
-``p_ep`` (eq. 16). After JAD starts the shadow's position is carried from one observation period
-to the next (:func:`advance_shadow`); only the AbV's position at JAD start seeds it.
+estimate (:func:`jadsumo.control.forecast.predict_states`, future inflow from an
+:class:`~jadsumo.control.forecast.InflowForecast`, default
+:func:`~jadsumo.control.forecast.persistence` of the last measured entrance flow). A virtual,
+uncontrolled AbV (the *shadow*) moves through the predicted cells at the equilibrium speed
+``v_e,i = q(ρ_i)/ρ_i`` of its cell (:func:`jadsumo.control.forecast.equilibrium_speed`), the
+cell's speed at the start of each step Δt_s holding for the whole step and the step being split
+at cell boundaries (:func:`shadow_trajectory`). The predicted absorbing end time ``t_ep`` is
+when the shadow reaches the fixed absorbing end point ``p_ep`` (eq. 16). After JAD starts the
+shadow's position is carried from one observation period to the next (:func:`advance_shadow`);
+only the AbV's position at JAD start seeds it.
 
 Choices where the paper is silent (all documented at the functions):
 
@@ -42,16 +44,6 @@ __all__ = [
     "shadow_from_speeds",
     "shadow_trajectory",
 ]
-
-
-# --------------------------------------------------------------------------------------------
-# Equilibrium speed and state prediction
-# --------------------------------------------------------------------------------------------
-
-
-# --------------------------------------------------------------------------------------------
-# Shadow trajectory (eqs. 13-16)
-# --------------------------------------------------------------------------------------------
 
 
 @dataclass(frozen=True, eq=False)
@@ -237,7 +229,7 @@ def shadow_trajectory(
             shadow position, see :func:`advance_shadow`).
         t0_s: Current time t [s].
         states: Predicted densities [veh/m], shape ``(K + 1, n_cells)``, row k at t0 + kΔt_s
-            (from :func:`predict_states`).
+            (from :func:`jadsumo.control.forecast.predict_states`).
         grid: CTM grid (with ρ_jam).
         theta: ``[v_fr, rho_cr_nor, rho_cr_sag]`` used for the prediction.
         p_ep_m: Absorbing end point [m].

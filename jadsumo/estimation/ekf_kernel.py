@@ -9,11 +9,11 @@ with T tridiagonal (n×n) and G (n×3), so :func:`_left_multiply` forms F·A in 
 O(n²·k); one forecast costs O(n²).
 
 Bit-for-bit equality with the numpy path (:func:`jadsumo.estimation.ctm.ctm_step`,
-:func:`jadsumo.estimation.ctm.flux_sensitivities`,
-:func:`jadsumo.estimation.ctm.bands_from_sensitivities`): the
-kernel repeats their floating-point operations in the same order (``njit`` without
-``fastmath``), so the state is IEEE-identical; ``tests/estimation/test_ekf.py`` checks P against
-the dense reference forecast of :class:`~jadsumo.estimation.ekf.EKFEstimator`.
+:func:`jadsumo.estimation.ctm_jacobian.flux_sensitivities`,
+:func:`jadsumo.estimation.ctm_jacobian.bands_from_sensitivities`): the kernel repeats their
+floating-point operations in the same order (``njit`` without ``fastmath``), so the state is
+IEEE-identical; ``tests/estimation/test_ekf.py`` checks P against the dense reference forecast
+of :class:`~jadsumo.estimation.ekf.EKFEstimator`.
 """
 
 from __future__ import annotations
@@ -75,13 +75,37 @@ def ekf_forecast(
     accumulate: bool,
 ) -> None:
     """One EKF forecast in place: x ← f(x) clamped, P ← F P F^T + Q, and (``accumulate``)
-    the period-mean accumulators (see
-    :class:`jadsumo.estimation.ekf.EKFEstimator`).
+    the period-mean accumulators (see :class:`jadsumo.estimation.ekf.EKFEstimator`).
 
-    The fluxes and their derivatives repeat :func:`jadsumo.estimation.ctm.flux_sensitivities`
-    operation
-    by operation (same branches, ties and rounding), so the state equals ``ctm_step`` bit for
-    bit; F is :func:`jadsumo.estimation.ctm.bands_from_sensitivities`.
+    Four stages, in the order of the dense reference ``EKFEstimator._forecast_dense``: (1) the
+    fluxes f_j and their derivatives ∂f_j/∂ρ_j−1, ∂f_j/∂ρ_j, ∂f_j/∂θ at every boundary, which
+    repeat :func:`jadsumo.estimation.ctm_jacobian.flux_sensitivities` operation by operation
+    (same branches, ties and rounding), so the state equals ``ctm_step`` bit for bit; (2) the
+    loop-flow rows of the period mean at the state before the step; (3) the bands of F
+    (:func:`jadsumo.estimation.ctm_jacobian.bands_from_sensitivities`), the clamped state
+    update and P ← F P F^T + Q, C ← F C; (4) the loop-occupancy rows at the state after it.
+
+    Why one function (it is on the allow-list of ``tests/test_architecture.py``): every stage
+    reads the per-boundary results of stage 1 (f, d_up, d_dn, d_th) and stages 2 and 4 need P
+    before and after stage 3, so pieces would pass the same half-dozen scratch arrays around
+    and mean nothing alone; kept whole, the kernel reads top to bottom against the dense
+    reference and the numpy functions it must equal bit for bit.
+
+    Args:
+        x: State [ρ_1 … ρ_n (veh/m), v_fr (m/s), ρ_cr,nor, ρ_cr,sag (veh/m)], updated.
+        p: Covariance P, (n+3)×(n+3), updated.
+        acc_c, acc_s, acc_y: Period-mean accumulators C = Cov(x, D) ((n+3)×2m), Cov(D)
+            (2m×2m) and the sum of the loop outputs (2m: flows [veh/s], occupancies
+            [fraction]), updated when ``accumulate``.
+        q_diag: Diagonal of Q per forecast step (n+3).
+        inflow: Upstream demand [veh/s].
+        sag: Per cell, True for a sag cell (n).
+        rho_jam: Jam density [veh/m].
+        dt_dx: Δt_s/Δp_s [s/m].
+        loops: Boundary index of each loop (m).
+        cells: Cell whose density each loop's occupancy measures (m).
+        l_eff: Effective vehicle length of the occupancy [m].
+        accumulate: Whether to update the period-mean accumulators (period-mean h).
     """
     n = sag.shape[0]
     dim = n + 3
