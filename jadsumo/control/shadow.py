@@ -1,17 +1,19 @@
-"""The shadow trajectory: state prediction and the absorbing end time t_ep (paper eqs. 13-16).
+"""The shadow trajectory and the absorbing end time t_ep (paper eqs. 13-16).
 
 Pure numpy, no SUMO import (paper §III-B; reference/models.md §5). The control law that uses
-t_ep is :mod:`jadsumo.control.law`, which re-exports every public name of this module.
+t_ep is :mod:`jadsumo.control.law`.
 
 At the current time t (just after an analysis of the estimator) the CTM is run forward from the
-estimate (:func:`predict_states`, future inflow from an :class:`InflowForecast`, default
-:func:`persistence` of the last measured entrance flow). A virtual, uncontrolled AbV (the
-*shadow*) moves through the predicted cells at the equilibrium speed ``v_e,i = q(ρ_i)/ρ_i`` of
-its cell (:func:`equilibrium_speed`), the cell's speed at the start of each step Δt_s holding for
-the whole step and the step being split at cell boundaries (:func:`shadow_trajectory`). The
-predicted absorbing end time ``t_ep`` is when the shadow reaches the fixed absorbing end point
-``p_ep`` (eq. 16). After JAD starts the shadow's position is carried from one observation period
-to the next (:func:`advance_shadow`); only the AbV's position at JAD start seeds it.
+estimate (:func:`jadsumo.control.forecast.predict_states`, future inflow from an
+:class:`~jadsumo.control.forecast.InflowForecast`, default
+:func:`~jadsumo.control.forecast.persistence` of the last measured entrance flow). A virtual,
+uncontrolled AbV (the *shadow*) moves through the predicted cells at the equilibrium speed
+``v_e,i = q(ρ_i)/ρ_i`` of its cell (:func:`jadsumo.control.forecast.equilibrium_speed`), the
+cell's speed at the start of each step Δt_s holding for the whole step and the step being split
+at cell boundaries (:func:`shadow_trajectory`). The predicted absorbing end time ``t_ep`` is
+when the shadow reaches the fixed absorbing end point ``p_ep`` (eq. 16). After JAD starts the
+shadow's position is carried from one observation period to the next (:func:`advance_shadow`);
+only the AbV's position at JAD start seeds it.
 
 Choices where the paper is silent (all documented at the functions):
 
@@ -42,16 +44,6 @@ __all__ = [
     "shadow_from_speeds",
     "shadow_trajectory",
 ]
-
-
-# --------------------------------------------------------------------------------------------
-# Equilibrium speed and state prediction
-# --------------------------------------------------------------------------------------------
-
-
-# --------------------------------------------------------------------------------------------
-# Shadow trajectory (eqs. 13-16)
-# --------------------------------------------------------------------------------------------
 
 
 @dataclass(frozen=True, eq=False)
@@ -217,7 +209,6 @@ def shadow_trajectory(
     states: ArrayLike,
     grid: CTMGrid,
     theta: ArrayLike,
-    rho_jam: float,
     p_ep_m: float,
     carry_s: float | None = None,
 ) -> ShadowResult:
@@ -238,10 +229,9 @@ def shadow_trajectory(
             shadow position, see :func:`advance_shadow`).
         t0_s: Current time t [s].
         states: Predicted densities [veh/m], shape ``(K + 1, n_cells)``, row k at t0 + kΔt_s
-            (from :func:`predict_states`).
-        grid: CTM grid.
+            (from :func:`jadsumo.control.forecast.predict_states`).
+        grid: CTM grid (with ρ_jam).
         theta: ``[v_fr, rho_cr_nor, rho_cr_sag]`` used for the prediction.
-        rho_jam: Jam density [veh/m].
         p_ep_m: Absorbing end point [m].
         carry_s: If given (e.g. ΔT_m), also return the position at exactly ``t0 + carry_s``.
 
@@ -250,7 +240,7 @@ def shadow_trajectory(
         ``p0 >= p_ep``; a caller whose carried shadow has passed p_ep keeps its last t_ep), and
         the carried position.
     """
-    speeds = equilibrium_speed(np.asarray(states, dtype=np.float64), theta, grid, rho_jam)
+    speeds = equilibrium_speed(np.asarray(states, dtype=np.float64), theta, grid)
     v_fr = float(np.asarray(theta, dtype=np.float64)[0])
     return shadow_from_speeds(p0_m, t0_s, speeds, grid, v_fr, p_ep_m, carry_s)
 
@@ -260,7 +250,6 @@ def advance_shadow(
     states: ArrayLike,
     grid: CTMGrid,
     theta: ArrayLike,
-    rho_jam: float,
     duration_s: float,
 ) -> float:
     """Carry the shadow forward by ``duration_s`` [s] through predicted states (eqs. 13-15).
@@ -274,6 +263,6 @@ def advance_shadow(
         The shadow position [m] at ``t + duration_s``.
     """
     _check_p0(p_m)
-    speeds = _check_speeds(equilibrium_speed(states, theta, grid, rho_jam), grid)
+    speeds = _check_speeds(equilibrium_speed(states, theta, grid), grid)
     v_fr = float(np.asarray(theta, dtype=np.float64)[0])
     return _carry(float(p_m), speeds, grid, v_fr, duration_s)

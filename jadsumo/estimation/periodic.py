@@ -26,42 +26,9 @@ from jadsumo.estimation.ekf import make_estimator
 from jadsumo.estimation.observation import LoopLayout
 from jadsumo.numeric import FloatArray
 from jadsumo.scenario.schema import Scenario
-from jadsumo.units import pct_to_fraction, si_to_veh_km, veh_h_to_si, veh_km_to_si
+from jadsumo.units import pct_to_fraction, si_to_veh_km, veh_h_to_si
 
 PARAMETERS = ("v_fr_mps", "rho_cr_nor_veh_km", "rho_cr_sag_veh_km")
-
-
-def ctm_grid(scenario: Scenario) -> CTMGrid:
-    c = scenario.ctm
-    return CTMGrid.from_road(scenario.road.length_m, c.cell_m, c.step_s, c.sag_cells_from_m)
-
-
-def estimation_config(scenario: Scenario) -> EstimationConfig:
-    """The estimator's settings in SI units from the scenario's ``[estimation]``."""
-    e = scenario.estimation
-    return EstimationConfig(
-        flow_sd_vps=veh_h_to_si(e.flow_sd_veh_h),
-        occupancy_sd=pct_to_fraction(e.occupancy_sd_pct),
-        density_process_sd_vpm=veh_km_to_si(e.density_process_sd_veh_km),
-        v_fr_walk_sd_mps=e.v_fr_walk_sd_mps,
-        rho_cr_walk_sd_vpm=veh_km_to_si(e.rho_cr_walk_sd_veh_km),
-        density_init_sd_vpm=veh_km_to_si(e.density_init_sd_veh_km),
-        v_fr_init_sd_mps=e.v_fr_init_sd_mps,
-        rho_cr_init_sd_vpm=veh_km_to_si(e.rho_cr_init_sd_veh_km),
-        v_fr_min_mps=e.v_fr_min_mps,
-        v_fr_max_mps=e.v_fr_max_mps,
-        rho_cr_min_vpm=veh_km_to_si(e.rho_cr_min_veh_km),
-        rho_cr_max_vpm=veh_km_to_si(e.rho_cr_max_veh_km),
-        observation_period_s=scenario.detectors.period_s,
-    )
-
-
-def initial_theta(scenario: Scenario) -> FloatArray:
-    """θ_ini = [v_fr, ρ_cr,nor, ρ_cr,sag] in SI from ``[ctm]``."""
-    c = scenario.ctm
-    return np.array(
-        [c.v_fr_mps, veh_km_to_si(c.rho_cr_nor_veh_km), veh_km_to_si(c.rho_cr_sag_veh_km)]
-    )
 
 
 @dataclass
@@ -79,18 +46,16 @@ class PeriodicEstimation:
     def __init__(self, scenario: Scenario, method: str | None = None) -> None:
         self.scenario = scenario
         self.method = scenario.estimation.method if method is None else method
-        self.grid = ctm_grid(scenario)
+        self.grid = CTMGrid.from_scenario(scenario)
         self.layout = LoopLayout.every(
             self.grid, scenario.detectors.spacing_m, scenario.driver.length_m
         )
-        self.rho_jam = veh_km_to_si(scenario.ctm.rho_jam_veh_km)
         self.estimator: Estimator = make_estimator(
             self.method,
             self.grid,
-            self.rho_jam,
-            initial_theta(scenario),
+            self.grid.theta_ini,
             self.layout,
-            estimation_config(scenario),
+            EstimationConfig.from_scenario(scenario),
         )
         self.forecasts_per_period = round(scenario.detectors.period_s / scenario.ctm.step_s)
         self.records: list[_Record] = []

@@ -3,6 +3,7 @@ hand-computed cases."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -11,26 +12,33 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from jadsumo.analysis.outcome import OUTCOME_TOLERANCE_S, classify_outcome, held_up_time
+from jadsumo.control.controller import JADController
 from jadsumo.control.forecast import equilibrium_speed, persistence, predict_states
-from jadsumo.control.law import JADParams, abv_acceleration, jad_acceleration, slow_in_speed
+from jadsumo.control.law import abv_acceleration, jad_acceleration, slow_in_speed
 from jadsumo.control.shadow import advance_shadow, shadow_from_speeds, shadow_trajectory
 from jadsumo.estimation.ctm import CTMGrid, ctm_step, wave_speed
+from jadsumo.estimation.periodic import PeriodicEstimation
+from jadsumo.scenario.errors import ScenarioError
+from jadsumo.scenario.schema import JAD, Driver, Scenario
 from jadsumo.units import VEH_KM
 
 # Paper set-up: 10 km, Δp_s = 100 m, Δt_s = 3 s, sag cells from 8600 m; θ = [27, 23, 18 veh/km].
-PAPER_GRID = CTMGrid.from_road(10_000.0, 100.0, 3.0, 8_600.0)
-PAPER_THETA = np.array([27.0, 23.0 * VEH_KM, 18.0 * VEH_KM])
-PAPER_RHO_JAM = 142.9 * VEH_KM
+PAPER_GRID = CTMGrid.from_scenario(Scenario())
+PAPER_THETA = np.array(PAPER_GRID.theta_ini)
+PAPER_RHO_JAM = PAPER_GRID.rho_jam_vpm
 
 # Round-number FD for hand computations: v_fr = 20 m/s, ρ_cr,nor = 0.025, ρ_cr,sag = 0.015,
 # ρ_jam = 0.15 veh/m ⇒ w_nor = 0.5/0.125 = 4 m/s, w_sag = 0.3/0.135 = 20/9 m/s.
 THETA = np.array([20.0, 0.025, 0.015])
 RHO_JAM = 0.15
-GRID = CTMGrid(cell_m=100.0, n_cells=10, step_s=3.0, sag_from_cell=10)  # no sag cells
+# ten 100-m cells, no sag cells
+GRID = CTMGrid(100.0, n_cells=10, step_s=3.0, sag_from_cell=10, rho_jam_vpm=RHO_JAM,
+               theta_ini=(20.0, 0.025, 0.015))  # fmt: skip
 FREE = 0.01  # ρ < ρ_cr ⇒ v_e = 20 m/s
 JAM = 0.075  # v_e = 4·(0.15 − 0.075)/0.075 = 4 m/s
 
-PARAMS = JADParams()  # paper values
+PARAMS = JAD()  # paper values
+V_DES = Driver().v_des_mps  # 27 m/s
 
 
 # ---------------------------------------------------------------------------------------------
@@ -39,7 +47,7 @@ PARAMS = JADParams()  # paper values
 
 
 def test_equilibrium_speed_branches() -> None:
-    grid = CTMGrid(cell_m=100.0, n_cells=4, step_s=3.0, sag_from_cell=2)  # cells 2, 3 are sag
+    grid = dataclasses.replace(GRID, n_cells=4, sag_from_cell=2)  # cells 2, 3 are sag
     rho = np.array(
         [
             [0.01, 0.1, 0.02, 0.075],
@@ -47,7 +55,7 @@ def test_equilibrium_speed_branches() -> None:
             [0.025, 0.025, 0.015, 0.015],  # at capacity: both branches give v_fr
         ]
     )
-    v = equilibrium_speed(rho, THETA, grid, RHO_JAM)
+    v = equilibrium_speed(rho, THETA, grid)
     # Row 0: free 20; normal congested 4·0.05/0.1 = 2; sag: 0.02 > ρ_cr,sag = 0.015 so congested
     # (20/9)·0.13/0.02 = 130/9 = 14.444… (a normal cell would be free at 0.02); (20/9)·0.075/0.075.
     np.testing.assert_allclose(v[0], [20.0, 2.0, 130.0 / 9.0, 20.0 / 9.0], rtol=1e-12)
@@ -58,14 +66,14 @@ def test_equilibrium_speed_branches() -> None:
     # v = w·(0.1429 − 0.06)/0.06 = 7.15609 m/s; equal to wave_speed from ctm.
     rho1 = np.full(PAPER_GRID.n_cells, 10 * VEH_KM)
     rho1[10] = 60 * VEH_KM
-    v1 = equilibrium_speed(rho1, PAPER_THETA, PAPER_GRID, PAPER_RHO_JAM)
+    v1 = equilibrium_speed(rho1, PAPER_THETA, PAPER_GRID)
     assert v1.shape == (100,)
     assert v1[0] == 27.0
     assert v1[10] == pytest.approx(7.156088407, rel=1e-9)
     w = float(wave_speed(27.0, 23.0 * VEH_KM, PAPER_RHO_JAM))
     assert v1[10] == pytest.approx(w * (PAPER_RHO_JAM - 0.06) / 0.06, rel=1e-12)
     with pytest.raises(ValueError, match="n_cells = 4"):
-        equilibrium_speed(np.zeros(3), THETA, grid, RHO_JAM)
+        equilibrium_speed(np.zeros(3), THETA, grid)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -76,39 +84,39 @@ def test_equilibrium_speed_branches() -> None:
 def test_predict_states_equals_repeated_ctm_step() -> None:
     rng = np.random.default_rng(3)
     rho0 = rng.uniform(0.0, 60 * VEH_KM, PAPER_GRID.n_cells)
-    states = predict_states(rho0, PAPER_THETA, PAPER_GRID, PAPER_RHO_JAM, 0.5, 20)
+    states = predict_states(rho0, PAPER_THETA, PAPER_GRID, 0.5, 20)
     assert states.shape == (21, 100)
     np.testing.assert_array_equal(states[0], rho0)
     rho = rho0.copy()
     for k in range(20):
-        rho = ctm_step(rho, PAPER_THETA, PAPER_GRID, PAPER_RHO_JAM, 0.5)
+        rho = ctm_step(rho, PAPER_THETA, PAPER_GRID, 0.5)
         np.testing.assert_array_equal(states[k + 1], rho)
     # A number and persistence() are the same forecast; a custom forecast is used step by step.
-    same = predict_states(rho0, PAPER_THETA, PAPER_GRID, PAPER_RHO_JAM, persistence(0.5), 20)
+    same = predict_states(rho0, PAPER_THETA, PAPER_GRID, persistence(0.5), 20)
     np.testing.assert_array_equal(same, states)
 
     def ramp(k: int) -> float:
         return 0.6 if k < 5 else 0.1
 
-    custom = predict_states(rho0, PAPER_THETA, PAPER_GRID, PAPER_RHO_JAM, ramp, 8)
+    custom = predict_states(rho0, PAPER_THETA, PAPER_GRID, ramp, 8)
     rho = rho0.copy()
     for k in range(8):
-        rho = ctm_step(rho, PAPER_THETA, PAPER_GRID, PAPER_RHO_JAM, ramp(k))
+        rho = ctm_step(rho, PAPER_THETA, PAPER_GRID, ramp(k))
     np.testing.assert_array_equal(custom[-1], rho)
-    assert predict_states(rho0, PAPER_THETA, PAPER_GRID, PAPER_RHO_JAM, 0.5, 0).shape == (1, 100)
+    assert predict_states(rho0, PAPER_THETA, PAPER_GRID, 0.5, 0).shape == (1, 100)
 
 
 def test_predict_states_closed_form_and_errors() -> None:
     # Empty road, persistent inflow 0.3 veh/s (1080 veh/h) below capacity: after 1200 s every cell
     # holds ρ = q/v_fr = 0.3/27 = 0.0111 veh/m.
-    states = predict_states(np.zeros(100), PAPER_THETA, PAPER_GRID, PAPER_RHO_JAM, 0.3, 400)
+    states = predict_states(np.zeros(100), PAPER_THETA, PAPER_GRID, 0.3, 400)
     np.testing.assert_allclose(states[-1], 0.3 / 27.0, rtol=1e-9)
     with pytest.raises(ValueError, match="inflow_vps"):
         persistence(-0.1)
     with pytest.raises(ValueError, match=r"rho0: shape \(3,\)"):
-        predict_states(np.zeros(3), PAPER_THETA, PAPER_GRID, PAPER_RHO_JAM, 0.3, 1)
+        predict_states(np.zeros(3), PAPER_THETA, PAPER_GRID, 0.3, 1)
     with pytest.raises(ValueError, match="n_steps"):
-        predict_states(np.zeros(100), PAPER_THETA, PAPER_GRID, PAPER_RHO_JAM, 0.3, -1)
+        predict_states(np.zeros(100), PAPER_THETA, PAPER_GRID, 0.3, -1)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -120,9 +128,9 @@ def test_free_flow_shadow_is_a_straight_line() -> None:
     # All cells free (0.005 veh/m < ρ_cr; inflow 27·0.005 keeps them there): v_e = 27 m/s
     # everywhere, past the exit too, so p(t) = p0 + 27·(t − t0).
     rho0 = np.full(100, 0.005)
-    states = predict_states(rho0, PAPER_THETA, PAPER_GRID, PAPER_RHO_JAM, 27 * 0.005, 400)
+    states = predict_states(rho0, PAPER_THETA, PAPER_GRID, 27 * 0.005, 400)
     p0, t0 = 1234.0, 2400.0
-    res = shadow_trajectory(p0, t0, states, PAPER_GRID, PAPER_THETA, PAPER_RHO_JAM, 9200.0, 60.0)
+    res = shadow_trajectory(p0, t0, states, PAPER_GRID, PAPER_THETA, 9200.0, 60.0)
     k = np.arange(401)
     np.testing.assert_allclose(res.times_s, t0 + 3.0 * k, rtol=1e-15)
     np.testing.assert_allclose(res.positions_m, p0 + 27.0 * 3.0 * k, rtol=1e-12)
@@ -131,7 +139,7 @@ def test_free_flow_shadow_is_a_straight_line() -> None:
     assert res.t_ep_s == pytest.approx(2400.0 + 7966.0 / 27.0, rel=1e-12)
     # Carried 60 s: 1234 + 27·60 = 2854 m, the same as advance_shadow.
     assert res.carried_m == pytest.approx(2854.0, rel=1e-12)
-    adv = advance_shadow(p0, states, PAPER_GRID, PAPER_THETA, PAPER_RHO_JAM, 60.0)
+    adv = advance_shadow(p0, states, PAPER_GRID, PAPER_THETA, 60.0)
     assert adv == res.carried_m
     assert not res.positions_m.flags.writeable
 
@@ -161,7 +169,7 @@ def test_several_crossings_in_one_step() -> None:
     # cell 0 takes 50/10 = 5 s, cell 1 50/25 = 2 s, cell 2 50/50 = 1 s, then 10 − 8 = 2 s in
     # cell 3 at 5 m/s ⇒ 150 + 10 = 160 m. Step 2: 40 m to 200 m at 5 m/s = 8 s, then 2 s at
     # 20 m/s ⇒ 240 m. p_ep = 125 m is passed in cell 2: t = 5 + 2 + 25/50 = 7.5 s.
-    grid = CTMGrid(cell_m=50.0, n_cells=10, step_s=10.0, sag_from_cell=10)
+    grid = dataclasses.replace(GRID, cell_m=50.0, step_s=10.0)
     v = _speeds({0: 10.0, 1: 25.0, 2: 50.0, 3: 5.0}, rows=3)
     res = shadow_from_speeds(0.0, 0.0, v, grid, 20.0, 125.0, carry_s=15.0)
     np.testing.assert_array_equal(res.positions_m, [0.0, 160.0, 240.0])
@@ -178,7 +186,7 @@ def _jam_states(rows: int) -> np.ndarray:
 def test_shadow_slows_in_a_jam() -> None:
     # Free 0-500 m at 20 m/s (25 s), jam 500-800 m at 4 m/s (75 s), free again: p_ep = 900 m is
     # reached 100 s + 100/20 = 105 s after t0 = 100 s ⇒ t_ep = 205 s.
-    res = shadow_trajectory(0.0, 100.0, _jam_states(41), GRID, THETA, RHO_JAM, 900.0)
+    res = shadow_trajectory(0.0, 100.0, _jam_states(41), GRID, THETA, 900.0)
     assert res.t_ep_s == pytest.approx(205.0, rel=1e-12)
     p = res.positions_m
     assert p[8] == pytest.approx(480.0, rel=1e-12)  # 24 s · 20
@@ -191,8 +199,8 @@ def test_shadow_slows_in_a_jam() -> None:
     assert p[34] == pytest.approx(840.0, rel=1e-12)
     assert p[35] == pytest.approx(900.0, rel=1e-12)
     # Carrying over a non-multiple of Δt_s: 26.5 s ⇒ 500 + 4·1.5 = 506 m; 60 s ⇒ 640 m.
-    assert advance_shadow(0.0, _jam_states(41), GRID, THETA, RHO_JAM, 26.5) == pytest.approx(506.0)
-    assert advance_shadow(0.0, _jam_states(41), GRID, THETA, RHO_JAM, 60.0) == pytest.approx(p[20])
+    assert advance_shadow(0.0, _jam_states(41), GRID, THETA, 26.5) == pytest.approx(506.0)
+    assert advance_shadow(0.0, _jam_states(41), GRID, THETA, 60.0) == pytest.approx(p[20])
 
 
 def test_fully_jammed_cell_holds_the_shadow() -> None:
@@ -201,33 +209,33 @@ def test_fully_jammed_cell_holds_the_shadow() -> None:
     # 15 + 200/20 = 25 s.
     states = np.full((11, 10), FREE)
     states[:5, 3] = RHO_JAM
-    res = shadow_trajectory(250.0, 0.0, states, GRID, THETA, RHO_JAM, 500.0)
+    res = shadow_trajectory(250.0, 0.0, states, GRID, THETA, 500.0)
     np.testing.assert_allclose(
         res.positions_m, [250, 300, 300, 300, 300, 300, 360, 420, 480, 540, 600], rtol=1e-12
     )
     assert res.t_ep_s == pytest.approx(25.0, rel=1e-12)
     # Starting inside the jammed cell: no motion until row 5, then 350 + 60 = 410.
-    inside = shadow_trajectory(350.0, 0.0, states, GRID, THETA, RHO_JAM, 500.0)
+    inside = shadow_trajectory(350.0, 0.0, states, GRID, THETA, 500.0)
     np.testing.assert_array_equal(inside.positions_m[:6], 350.0)
     assert inside.positions_m[6] == pytest.approx(410.0, rel=1e-12)
 
 
 def test_t_ep_none_when_not_reached() -> None:
     # Horizon 30 steps = 90 s < 105 s needed: no t_ep; the shadow is at 500 + 4·(90 − 25) = 760.
-    res = shadow_trajectory(0.0, 100.0, _jam_states(31), GRID, THETA, RHO_JAM, 900.0)
+    res = shadow_trajectory(0.0, 100.0, _jam_states(31), GRID, THETA, 900.0)
     assert res.t_ep_s is None
     assert res.positions_m[-1] == pytest.approx(760.0, rel=1e-12)
     # 35 steps = 105 s: p_ep is reached exactly at the end of the horizon (inclusive).
-    res35 = shadow_trajectory(0.0, 100.0, _jam_states(36), GRID, THETA, RHO_JAM, 900.0)
+    res35 = shadow_trajectory(0.0, 100.0, _jam_states(36), GRID, THETA, 900.0)
     assert res35.t_ep_s == pytest.approx(205.0, rel=1e-12)
     # Starting at or beyond p_ep: eq. 16 needs t_ep > t0 ⇒ None.
-    assert shadow_trajectory(900.0, 0.0, _jam_states(5), GRID, THETA, RHO_JAM, 900.0).t_ep_s is None
+    assert shadow_trajectory(900.0, 0.0, _jam_states(5), GRID, THETA, 900.0).t_ep_s is None
     # Carrying beyond the horizon (30·3 = 90 s) is an error; the horizon itself is fine.
     with pytest.raises(ValueError, match="exceeds the prediction horizon 90 s"):
-        advance_shadow(0.0, _jam_states(31), GRID, THETA, RHO_JAM, 90.5)
-    assert advance_shadow(0.0, _jam_states(31), GRID, THETA, RHO_JAM, 90.0) == pytest.approx(760.0)
+        advance_shadow(0.0, _jam_states(31), GRID, THETA, 90.5)
+    assert advance_shadow(0.0, _jam_states(31), GRID, THETA, 90.0) == pytest.approx(760.0)
     with pytest.raises(ValueError, match="p0_m"):
-        shadow_trajectory(-1.0, 0.0, _jam_states(3), GRID, THETA, RHO_JAM, 900.0)
+        shadow_trajectory(-1.0, 0.0, _jam_states(3), GRID, THETA, 900.0)
 
 
 @settings(derandomize=True, max_examples=40, deadline=None)
@@ -238,7 +246,7 @@ def test_t_ep_none_when_not_reached() -> None:
 def test_shadow_matches_fine_time_stepping(p0: float, speeds: list[float]) -> None:
     # 20-m cells, Δt_s = 3 s, up to 30 m/s = 4.5 cells per step, zero-speed cells included. A
     # 1-ms explicit integration (speed of the current cell and row) is within 0.5 m.
-    grid = CTMGrid(cell_m=20.0, n_cells=10, step_s=3.0, sag_from_cell=10)
+    grid = dataclasses.replace(GRID, cell_m=20.0)
     v = np.array(speeds).reshape(4, 10)
     res = shadow_from_speeds(p0, 0.0, v, grid, 30.0, math.inf)
     per_row = 3000
@@ -261,16 +269,25 @@ def test_shadow_matches_fine_time_stepping(p0: float, speeds: list[float]) -> No
 def test_params_defaults_and_validation() -> None:
     assert (PARAMS.p_jst_m, PARAMS.p_jen_m, PARAMS.p_ep_m) == (0.0, 8900.0, 9200.0)
     assert (PARAMS.a_si_min_mps2, PARAMS.a_si_max_mps2) == (-1.0, 1.0)
-    assert (PARAMS.v_si_min_mps, PARAMS.v_des_mps, PARAMS.control_step_s) == (5.0, 27.0, 0.1)
-    assert PARAMS.fallback == "idm"
-    with pytest.raises(ValueError, match="p_jst_m < p_jen_m < p_ep_m"):
-        JADParams(p_ep_m=8800.0)
-    with pytest.raises(ValueError, match="a_si_min_mps2 < 0 < a_si_max_mps2"):
-        JADParams(a_si_min_mps2=0.5)
-    with pytest.raises(ValueError, match=r"jad\.v_si_min_mps"):
-        JADParams(v_si_min_mps=30.0)
+    assert (PARAMS.v_si_min_mps, V_DES, PARAMS.control_step_s) == (5.0, 27.0, 0.1)
+    assert JADController.fallback == "idm"
+    # the parameters are the scenario's [jad], validated with the scenario
+    with pytest.raises(ScenarioError, match=r"jad\.p_ep_m = 8800\.0: must be in \(jad\.p_jen_m"):
+        Scenario().replace({"jad.p_ep_m": 8800.0})
+    with pytest.raises(
+        ScenarioError, match=r"jad\.p_jst_m = 9000\.0: must be in \[0, jad\.p_jen_m"
+    ):
+        Scenario().replace({"jad.p_jst_m": 9000.0})
+    with pytest.raises(ScenarioError, match=r"jad\.a_si_min_mps2 = 0\.5: must be in \[-10, 0\)"):
+        Scenario().replace({"jad.a_si_min_mps2": 0.5})
+    with pytest.raises(ScenarioError, match=r"jad\.a_si_max_mps2 = -1\.0: must be in \(0, 10\]"):
+        Scenario().replace({"jad.a_si_max_mps2": -1.0})
+    with pytest.raises(ScenarioError, match=r"jad\.v_si_min_mps = 30\.0: must be in \(0, 27\]"):
+        Scenario().replace({"jad.v_si_min_mps": 30.0})
+    with pytest.raises(ScenarioError, match=r"jad\.control_step_s = 0\.0: must be in \(0, 60\]"):
+        Scenario().replace({"jad.control_step_s": 0.0})
     with pytest.raises(ValueError, match=r"jad\.fallback"):
-        JADParams(fallback="stop")  # type: ignore[arg-type]
+        abv_acceleration(1000.0, 25.0, 100.0, None, 0.3, PARAMS, V_DES, fallback="x")  # type: ignore[arg-type]
 
 
 def test_slow_in_speed_hand_values() -> None:
@@ -286,23 +303,23 @@ def test_slow_in_speed_hand_values() -> None:
 
 def test_jad_acceleration_hand_values() -> None:
     # v = 25, v_si = 20.5, Δt_c = 0.1: a_si = −4.5/0.1 = −45 ⇒ max(−45, −1, −250) = −1.
-    assert jad_acceleration(25.0, 20.5, 0.3, PARAMS, 0.1) == -1.0
+    assert jad_acceleration(25.0, 20.5, 0.3, PARAMS, V_DES, 0.1) == -1.0
     # v = 10: a_si = 105 ⇒ min(105, 1, (27 − 10)/0.1 = 170) = 1.
-    assert jad_acceleration(10.0, 20.5, 0.3, PARAMS, 0.1) == 1.0
+    assert jad_acceleration(10.0, 20.5, 0.3, PARAMS, V_DES, 0.1) == 1.0
     # v = 26.95, v_si = 27: a_si = 0.5 = (v_des − v)/Δt_c < 1 ⇒ 0.5 (lands on v_des).
-    assert jad_acceleration(26.95, 27.0, 0.3, PARAMS, 0.1) == pytest.approx(0.5, rel=1e-9)
+    assert jad_acceleration(26.95, 27.0, 0.3, PARAMS, V_DES, 0.1) == pytest.approx(0.5, rel=1e-9)
     # v = 0.05, v_si = 0: a_si = −0.5 = −v/Δt_c > a_si_min ⇒ −0.5 (stops exactly at 0).
-    assert jad_acceleration(0.05, 0.0, 0.3, PARAMS, 0.1) == pytest.approx(-0.5, rel=1e-9)
+    assert jad_acceleration(0.05, 0.0, 0.3, PARAMS, V_DES, 0.1) == pytest.approx(-0.5, rel=1e-9)
     # v_si = v ⇒ temp = 0; a_des >= 0 ignored, a_des < 0 wins.
-    assert jad_acceleration(20.0, 20.0, 0.7, PARAMS, 0.1) == 0.0
-    assert jad_acceleration(20.0, 20.0, -0.5, PARAMS, 0.1) == -0.5
+    assert jad_acceleration(20.0, 20.0, 0.7, PARAMS, V_DES, 0.1) == 0.0
+    assert jad_acceleration(20.0, 20.0, -0.5, PARAMS, V_DES, 0.1) == -0.5
     # Crash avoidance (eq. 18): leader brakes a_des = −3 < temp = −1 ⇒ −3; a_des = −0.5 > −1 ⇒ −1;
     # positive a_des below temp = +1 is not used ⇒ +1.
-    assert jad_acceleration(25.0, 20.5, -3.0, PARAMS, 0.1) == -3.0
-    assert jad_acceleration(25.0, 20.5, -0.5, PARAMS, 0.1) == -1.0
-    assert jad_acceleration(10.0, 20.5, 0.2, PARAMS, 0.1) == 1.0
+    assert jad_acceleration(25.0, 20.5, -3.0, PARAMS, V_DES, 0.1) == -3.0
+    assert jad_acceleration(25.0, 20.5, -0.5, PARAMS, V_DES, 0.1) == -1.0
+    assert jad_acceleration(10.0, 20.5, 0.2, PARAMS, V_DES, 0.1) == 1.0
     # dt_c defaults to params.control_step_s = 0.1.
-    assert jad_acceleration(25.0, 20.5, 0.3, PARAMS) == -1.0
+    assert jad_acceleration(25.0, 20.5, 0.3, PARAMS, V_DES) == -1.0
 
 
 @settings(derandomize=True, max_examples=300, deadline=None)
@@ -317,36 +334,62 @@ def test_jad_acceleration_hand_values() -> None:
 def test_control_law_bounds(
     p: float, v: float, t: float, lead: float, a_des: float, dt: float
 ) -> None:
-    v_si = slow_in_speed(p, t, t + lead, PARAMS.p_ep_m, PARAMS.v_des_mps, PARAMS.v_si_min_mps)
-    assert PARAMS.v_si_min_mps <= v_si <= PARAMS.v_des_mps  # eq. 21
-    a = jad_acceleration(v, v_si, a_des, PARAMS, dt)  # a_des >= 0: eq. 18 gives temp
+    v_si = slow_in_speed(p, t, t + lead, PARAMS.p_ep_m, V_DES, PARAMS.v_si_min_mps)
+    assert PARAMS.v_si_min_mps <= v_si <= V_DES  # eq. 21
+    a = jad_acceleration(v, v_si, a_des, PARAMS, V_DES, dt)  # a_des >= 0: eq. 18 gives temp
     assert PARAMS.a_si_min_mps2 <= a <= PARAMS.a_si_max_mps2  # eq. 19 bounds
     v_next = v + a * dt
     tol = 1e-9
-    assert -tol <= v_next <= PARAMS.v_des_mps + tol  # eq. 19 speed box [0, v_des]
+    assert -tol <= v_next <= V_DES + tol  # eq. 19 speed box [0, v_des]
     assert min(v, v_si) - tol <= v_next <= max(v, v_si) + tol  # no overshoot of v_si
     # With a braking leader the result is min(a_des, temp): never above either.
-    a_crash = jad_acceleration(v, v_si, -a_des - 1e-3, PARAMS, dt)
+    a_crash = jad_acceleration(v, v_si, -a_des - 1e-3, PARAMS, V_DES, dt)
     assert a_crash == min(-a_des - 1e-3, a)
 
 
 def test_abv_acceleration_modes() -> None:
-    params = JADParams(p_jst_m=500.0)
+    params = dataclasses.replace(PARAMS, p_jst_m=500.0)
     # Inside [p_jst, p_jen] with t_ep = 500 s: v_si = 20.5 (above), v = 25 ⇒ −1, "slow-in".
-    assert abv_acceleration(1000.0, 25.0, 100.0, 500.0, 0.3, params) == (-1.0, "slow-in")
-    assert abv_acceleration(500.0, 25.0, 100.0, 500.0, 0.3, params)[1] == "slow-in"  # p = p_jst
-    assert abv_acceleration(8900.0, 25.0, 100.0, 500.0, 0.3, params)[1] == "slow-in"  # p = p_jen
+    assert abv_acceleration(1000.0, 25.0, 100.0, 500.0, 0.3, params, V_DES) == (-1.0, "slow-in")
+    assert (
+        abv_acceleration(500.0, 25.0, 100.0, 500.0, 0.3, params, V_DES)[1] == "slow-in"
+    )  # p = p_jst
+    assert (
+        abv_acceleration(8900.0, 25.0, 100.0, 500.0, 0.3, params, V_DES)[1] == "slow-in"
+    )  # p = p_jen
     # Outside: a = a_des.
-    assert abv_acceleration(499.0, 25.0, 100.0, 500.0, 0.3, params) == (0.3, "free")
-    assert abv_acceleration(8900.5, 25.0, 100.0, 500.0, 0.3, params) == (0.3, "fast-out")
-    assert abv_acceleration(1000.0, 25.0, 100.0, 500.0, 0.3, params, active=False) == (0.3, "free")
+    assert abv_acceleration(499.0, 25.0, 100.0, 500.0, 0.3, params, V_DES) == (0.3, "free")
+    assert abv_acceleration(8900.5, 25.0, 100.0, 500.0, 0.3, params, V_DES) == (0.3, "fast-out")
+    assert abv_acceleration(1000.0, 25.0, 100.0, 500.0, 0.3, params, V_DES, active=False) == (
+        0.3,
+        "free",
+    )
     # No prediction: fallback "idm" drives by IDM+; "hold" keeps the speed (0, or a_des < 0).
-    assert abv_acceleration(1000.0, 25.0, 100.0, None, 0.3, params) == (0.3, "free")
-    hold = JADParams(fallback="hold")
-    assert abv_acceleration(1000.0, 25.0, 100.0, None, 0.3, hold) == (0.0, "hold")
-    assert abv_acceleration(1000.0, 25.0, 100.0, None, -2.0, hold) == (-2.0, "hold")
+    assert abv_acceleration(1000.0, 25.0, 100.0, None, 0.3, params, V_DES) == (0.3, "free")
+    no_prediction = (1000.0, 25.0, 100.0, None)
+    hold = abv_acceleration(*no_prediction, 0.3, PARAMS, V_DES, fallback="hold")
+    assert hold == (0.0, "hold")
+    hold = abv_acceleration(*no_prediction, -2.0, PARAMS, V_DES, fallback="hold")
+    assert hold == (-2.0, "hold")
     # Late (t_ep < t): v_si = v_des = 27 ⇒ from 25 m/s min(20, 1, 20) = +1.
-    assert abv_acceleration(1000.0, 25.0, 600.0, 500.0, 0.3, params) == (1.0, "slow-in")
+    assert abv_acceleration(1000.0, 25.0, 600.0, 500.0, 0.3, params, V_DES) == (1.0, "slow-in")
+
+
+def test_controller_uses_the_desired_speed_in_force() -> None:
+    """A mid-run driver change (rain: v_des 27 → 24.3 m/s at 1200 s) caps eqs. 19 and 21 at
+    the new v_des from the change on, as it does the AbV's own IDM+."""
+    rain = {"change_at_s": [1200.0], "T_after_s": [1.4], "v_des_after_mps": [24.3]}
+    s = Scenario().replace({f"driver.{k}": v for k, v in rain.items()})
+    jad = JADController(s, PeriodicEstimation(s))
+    jad.started, jad.t_ep = True, 900.0  # late (t_ep <= t): v_si = v_des (eq. 21)
+    # v = 24.25: before the change a_si = (27 − 24.25)/0.1 ⇒ a_si_max = 1; after it
+    # (24.3 − 24.25)/0.1 = 0.5 = (v_des − v)/Δt_c (eq. 19, lands on the new v_des).
+    assert jad.acceleration(1199.9, 1000.0, 24.25, 0.3) == (1.0, "slow-in")
+    a, mode = jad.acceleration(1200.0, 1000.0, 24.25, 0.3)
+    assert mode == "slow-in" and a == pytest.approx(0.5, rel=1e-9)
+    # v = 25 (above the new v_des): +1 before the change, −1 (a_si_min) after it.
+    assert jad.acceleration(1000.0, 1000.0, 25.0, 0.3) == (1.0, "slow-in")
+    assert jad.acceleration(1500.0, 1000.0, 25.0, 0.3) == (-1.0, "slow-in")
 
 
 # ---------------------------------------------------------------------------------------------
