@@ -40,6 +40,10 @@ class _Record:
     theta_sd: FloatArray
 
 
+class EstimatorFailed(RuntimeError):
+    """The estimate turned NaN or infinite (the run fails: exit status 1, no run directory)."""
+
+
 class PeriodicEstimation:
     """Drives an :class:`~jadsumo.estimation.ekf.Estimator` with one loop period at a time."""
 
@@ -74,6 +78,7 @@ class PeriodicEstimation:
             self.estimator.forecast(inflow)
         y = np.concatenate([flow, occ])
         self.estimator.analyse(y, np.isfinite(y))
+        self._check_finite(t_s)
         p = self.estimator.covariance
         if np.all(np.isfinite(p)):  # the open loop carries no covariance
             self.max_asym = max(self.max_asym, float(np.max(np.abs(p - p.T))))
@@ -87,6 +92,22 @@ class PeriodicEstimation:
                 self.estimator.theta_sd,
             )
         )
+
+    def _check_finite(self, t_s: float) -> None:
+        """Raise :class:`EstimatorFailed` if the estimate (or the EKF's covariance) is no longer
+        finite: a run whose estimator broke down must not look like a normal one."""
+        est = self.estimator
+        checks = [("cell density", est.densities), ("v_fr, rho_cr_nor, rho_cr_sag", est.theta)]
+        if self.method == "ekf":
+            checks.append(("covariance", est.covariance))
+        for what, values in checks:
+            bad = np.flatnonzero(~np.isfinite(np.asarray(values, dtype=float)))
+            if bad.size:
+                raise EstimatorFailed(
+                    f"the {self.method} estimator broke down at t = {t_s:g} s: {what} "
+                    f"[{int(bad[0])}] is {np.asarray(values, dtype=float).ravel()[bad[0]]} "
+                    f"({bad.size} values not finite); the run is not scored"
+                )
 
     def feed(self, detectors: pd.DataFrame) -> None:
         """Assimilate a whole ``detectors.parquet`` table, period by period."""
