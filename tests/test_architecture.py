@@ -18,6 +18,7 @@ Layers, lowest first (a module may import from its own layer and the ones below)
 from __future__ import annotations
 
 import ast
+import re
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -206,3 +207,32 @@ def test_modules_and_functions_are_short(module: str) -> None:
         and f"{module}.{n.name}" not in KERNELS
     ]
     assert not long, long
+
+
+def _dangling_references(text: str) -> list[str]:
+    bad = []
+    for ref in sorted(set(re.findall(r"\bjadsumo(?:\.[A-Za-z_][A-Za-z0-9_]*)+", text))):
+        parts = ref.split(".")
+        k = max(i for i in range(1, len(parts) + 1) if ".".join(parts[:i]) in MODULES or i == 1)
+        module = ".".join(parts[:k])
+        if module not in MODULES:
+            bad.append(ref)
+        elif k < len(parts) and parts[k] not in _defined(module) | {"py"}:
+            if f"{module}.{parts[k]}" not in MODULES:
+                bad.append(ref)
+    root = PKG.parent
+    bad += [p for p in sorted(set(re.findall(r"\bjadsumo/[\w/]+\.py\b", text)))
+            if not (root / p).is_file()]  # fmt: skip
+    return bad
+
+
+def test_docs_and_docstrings_name_modules_and_names_that_exist() -> None:
+    """Every ``jadsumo.<module>[.<name>]`` in the code, the README and docs/ resolves."""
+    root = PKG.parent
+    files = [*PKG.rglob("*.py"), *PKG.rglob("*.toml"), root / "README.md", *root.glob("docs/*.md")]
+    bad = {
+        str(p.relative_to(root)): d
+        for p in files
+        if (d := _dangling_references(p.read_text("utf-8")))
+    }
+    assert not bad, bad

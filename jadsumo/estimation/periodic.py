@@ -45,7 +45,7 @@ class EstimatorFailed(RuntimeError):
 
 
 class PeriodicEstimation:
-    """Drives an :class:`~jadsumo.estimation.ekf.Estimator` with one loop period at a time."""
+    """Drives an :class:`~jadsumo.estimation.base.Estimator` with one loop period at a time."""
 
     def __init__(self, scenario: Scenario, method: str | None = None) -> None:
         self.scenario = scenario

@@ -1,7 +1,7 @@
 """Where runs execute: one SUMO simulation per process, locally or as Ray tasks.
 
 Both backends run the same worker, :func:`run_one`, on the same :class:`Run` objects (a name and
-a resolved, validated :class:`~jadsumo.scenario.loading.Scenario`), so they give the same results.
+a resolved, validated :class:`~jadsumo.scenario.schema.Scenario`), so they give the same results.
 
 * ``local``: one fresh ``spawn`` process per run (libsumo is one simulation per process), at most
   ``jobs`` at a time. A worker that dies (killed, out of memory) fails only its own run.

@@ -2,7 +2,7 @@
 traffic characteristics that change mid-run (rain), on the paper's shared truth.
 
 Every JAD case is an ordinary run of ``paper-proper-da`` (or ``paper-oe-da``) with ``--set``
-overrides and ``jad.twin = false``; it is scored (:func:`jadsumo.experiments.run.jad_metrics`)
+overrides and ``jad.twin = false``; it is scored (:func:`jadsumo.analysis.outcome.jad_metrics`)
 against the
 no-JAD run with the same truth, :func:`twin_of`. Loop noise and loop faults change only what the
 estimator is fed, not the traffic, so those cases share the paper's baseline ``paper-nojad``;
