@@ -37,7 +37,7 @@ from jadsumo.control.controller import JADController
 from jadsumo.estimation.periodic import PeriodicEstimation
 from jadsumo.numeric import FloatArray
 from jadsumo.scenario.schema import Scenario
-from jadsumo.sim.network import ABV_ID, NetworkFiles, loop_chainages, loop_ids, road_geometry
+from jadsumo.sim.network import ABV_ID, NetworkFiles, loop_chainages, loop_ids
 from jadsumo.sim.recorder import Recorder
 from jadsumo.sim.sumo import SumoSession
 from jadsumo.truth.drivers import driver_schedule
@@ -168,7 +168,7 @@ def simulate(
     mode = "free"
     changes = driver_schedule(scenario)  # [(first step, params)]; the [driver] changes
     params = changes.pop(0)[1]
-    road = road_geometry(scenario)
+    road = scenario.road
     geom = files.geometry
     # grade as a function of lane position: both maps are linear between the shape points,
     # so interpolating this table is exact

@@ -9,7 +9,6 @@ grade G(p) to better than 1e-4. SUMO measures lane positions along the 3-D shape
 
 from __future__ import annotations
 
-import dataclasses
 import re
 import subprocess
 from dataclasses import dataclass
@@ -22,9 +21,9 @@ import sumolib
 from numpy.typing import NDArray
 
 from jadsumo.numeric import FloatArray
-from jadsumo.scenario.schema import Scenario
+from jadsumo.scenario.schema import Road, Scenario
 from jadsumo.truth.demand import arrival_times
-from jadsumo.truth.road import RoadGeometry, elevation
+from jadsumo.truth.road import elevation
 
 EDGE_ID = "road"
 LANE_ID = "road_0"
@@ -40,12 +39,7 @@ def netconvert_binary() -> str:
     return str(Path(sumo.SUMO_HOME) / "bin" / "netconvert")
 
 
-def road_geometry(scenario: Scenario) -> RoadGeometry:
-    """The truth model's geometry from the scenario's ``[road]``."""
-    return RoadGeometry(**dataclasses.asdict(scenario.road))
-
-
-def shape_chainage(road: RoadGeometry) -> FloatArray:
+def shape_chainage(road: Road) -> FloatArray:
     """Chainages [m] of the edge's shape points: the ends, the sag's ends and dense in the sag."""
     sag = np.arange(road.sag_begin_m, road.sag_end_m, SAG_POINT_SPACING_M)
     pts = np.concatenate(([0.0], sag, [road.sag_end_m, road.length_m]))
@@ -54,7 +48,7 @@ def shape_chainage(road: RoadGeometry) -> FloatArray:
 
 def write_plain_xml(scenario: Scenario, out_dir: Path) -> tuple[Path, Path]:
     """Write ``sag.nod.xml`` and ``sag.edg.xml`` (elevations from eq. 1) into ``out_dir``."""
-    road = road_geometry(scenario)
+    road = scenario.road
     x = shape_chainage(road)
     z = elevation(x, road)
     nod = out_dir / "sag.nod.xml"

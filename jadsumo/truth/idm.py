@@ -14,20 +14,21 @@ Conventions (all SI units):
 * gradients are dimensionless fractions (``0.03`` = +3 %).
 
 Every function accepts scalars or 1-D float64 arrays (broadcast together) and returns float64
-arrays (0-d for all-scalar input).
+arrays (0-d for all-scalar input). The driver parameters are the scenario's own
+:class:`~jadsumo.scenario.schema.Driver` (``[driver]``, validated with the scenario; only the
+car-following fields are read here).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
-from typing import Literal
+from dataclasses import replace
 
 import numpy as np
 
 from jadsumo.numeric import FloatArray, FloatLike, as_f64
+from jadsumo.scenario.schema import Driver
 
 __all__ = [
-    "DriverParams",
     "compensate_gradient",
     "desired_accel",
     "desired_gap",
@@ -39,59 +40,8 @@ __all__ = [
 
 
 # --------------------------------------------------------------------------------------------
-# Road geometry (paper eq. 1)
-# --------------------------------------------------------------------------------------------
-
-
-# --------------------------------------------------------------------------------------------
 # Car-following (paper eqs. 2-6)
 # --------------------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class DriverParams:
-    """Truth driver/vehicle parameters (paper eqs. 3-6; defaults: IDM+ authors, paper).
-
-    Attributes:
-        v_des_mps: Desired speed v_des [m/s].
-        alpha_mps2: Maximum acceleration α [m/s²].
-        beta_mps2: Comfortable deceleration β [m/s²].
-        delta: Free-road acceleration exponent δ [-].
-        s0_m: Standstill (jam) gap s_0 [m].
-        T_s: Desired time headway T [s].
-        length_m: Vehicle length [m] (used by callers to turn positions into gaps).
-        theta_mps2: Gradient sensitivity θ [m/s²] (proposed default: gravity).
-        lambda_per_s: Maximum gradient-compensation rate λ [1/s].
-        model: ``"idm+"`` (paper eq. 3, min form) or ``"idm"`` (Treiber 2000, sum form).
-    """
-
-    v_des_mps: float = 27.0
-    alpha_mps2: float = 1.25
-    beta_mps2: float = 2.09
-    delta: float = 4.0
-    s0_m: float = 3.0
-    T_s: float = 1.2
-    length_m: float = 4.0
-    theta_mps2: float = 9.81
-    lambda_per_s: float = 2e-4
-    model: Literal["idm+", "idm"] = "idm+"
-
-    def __post_init__(self) -> None:
-        """Validate the parameters.
-
-        Raises:
-            ValueError: On a non-positive v_des/α/β/δ/s0, a negative T/length/θ/λ or an
-                unknown model name.
-        """
-        if min(self.v_des_mps, self.alpha_mps2, self.beta_mps2, self.delta) <= 0.0:
-            raise ValueError("v_des_mps, alpha_mps2, beta_mps2 and delta must be > 0")
-        if self.s0_m <= 0.0:
-            # s* >= s0 > 0 keeps s*/gap free of 0/0 = nan at standstill with a zero gap
-            raise ValueError("s0_m must be > 0")
-        if min(self.T_s, self.length_m, self.theta_mps2, self.lambda_per_s) < 0.0:
-            raise ValueError("T_s, length_m, theta_mps2 and lambda_per_s must be >= 0")
-        if self.model not in ("idm+", "idm"):
-            raise ValueError(f"model must be 'idm+' or 'idm', got {self.model!r}")
 
 
 # Implementation notes.
@@ -104,7 +54,7 @@ class DriverParams:
 #   α (1 - ((v/v_des)^δ + (s*/s)^2)). Both share one code path and save an operation.
 
 
-def _speed_ratio_pow(v: FloatArray, p: DriverParams) -> FloatArray:
+def _speed_ratio_pow(v: FloatArray, p: Driver) -> FloatArray:
     """(v/v_des)^δ [-] (paper eq. 3).
 
     δ = 4 is folded into two in-place squarings: 0.9 µs instead of 2.3 µs for ``x**4`` on
@@ -121,7 +71,7 @@ def _speed_ratio_pow(v: FloatArray, p: DriverParams) -> FloatArray:
     return x
 
 
-def _desired_gap(v: FloatArray, dv: FloatArray, p: DriverParams) -> FloatArray:
+def _desired_gap(v: FloatArray, dv: FloatArray, p: Driver) -> FloatArray:
     """s* = s0 + max(0, v (T + Δv / (2 sqrt(αβ)))) [m] (paper eq. 4).
 
     ``np.fmax`` ignores NaN, so a NaN Δv (no leader) yields ``s* = s0``.
@@ -134,8 +84,9 @@ def _desired_gap(v: FloatArray, dv: FloatArray, p: DriverParams) -> FloatArray:
     return s
 
 
-def _gap_ratio_sq(v: FloatArray, gap: FloatArray, dv: FloatArray, p: DriverParams) -> FloatArray:
-    """(s*/s)^2 [-]; 0 for ``gap = inf`` whatever Δv (also NaN); inf for ``gap = 0``.
+def _gap_ratio_sq(v: FloatArray, gap: FloatArray, dv: FloatArray, p: Driver) -> FloatArray:
+    """(s*/s)^2 [-]; 0 for ``gap = inf`` whatever Δv (also NaN); inf for ``gap = 0``
+    (s* >= s0 > 0 keeps a standstill at zero gap free of 0/0 = NaN).
 
     Division by zero and overflow (gaps below ~1e-150 m) silently give ``inf``, i.e. an
     acceleration of ``-inf`` and a full stop.
@@ -146,7 +97,7 @@ def _gap_ratio_sq(v: FloatArray, gap: FloatArray, dv: FloatArray, p: DriverParam
     return r
 
 
-def _combined_term(v: FloatArray, gap: FloatArray, dv: FloatArray, p: DriverParams) -> FloatArray:
+def _combined_term(v: FloatArray, gap: FloatArray, dv: FloatArray, p: Driver) -> FloatArray:
     """M with a_des = α (1 - M): max (IDM+) or sum (IDM) of (v/v_des)^δ and (s*/s)^2."""
     r = _gap_ratio_sq(v, gap, dv, p)
     x = _speed_ratio_pow(v, p)
@@ -155,7 +106,7 @@ def _combined_term(v: FloatArray, gap: FloatArray, dv: FloatArray, p: DriverPara
     return np.asarray(np.add(x, r))
 
 
-def desired_gap(v: FloatLike, dv: FloatLike, p: DriverParams) -> FloatArray:
+def desired_gap(v: FloatLike, dv: FloatLike, p: Driver) -> FloatArray:
     """Desired gap s*(v, Δv) (paper eq. 4).
 
     ``s* = s0 + max{0, v T + v Δv / (2 sqrt(α β))}``. The clamp is on the dynamic part, so
@@ -173,7 +124,7 @@ def desired_gap(v: FloatLike, dv: FloatLike, p: DriverParams) -> FloatArray:
     return _desired_gap(as_f64(v), as_f64(dv), p)
 
 
-def idm_plus_accel(v: FloatLike, gap: FloatLike, dv: FloatLike, p: DriverParams) -> FloatArray:
+def idm_plus_accel(v: FloatLike, gap: FloatLike, dv: FloatLike, p: Driver) -> FloatArray:
     """IDM+ desired acceleration a_des (paper eq. 3, Schakel et al. 2010).
 
     ``a_des = α min{1 - (v/v_des)^δ, 1 - (s*/s)^2}`` with s* from eq. 4.
@@ -195,7 +146,7 @@ def idm_plus_accel(v: FloatLike, gap: FloatLike, dv: FloatLike, p: DriverParams)
     return m
 
 
-def idm_accel(v: FloatLike, gap: FloatLike, dv: FloatLike, p: DriverParams) -> FloatArray:
+def idm_accel(v: FloatLike, gap: FloatLike, dv: FloatLike, p: Driver) -> FloatArray:
     """Plain IDM acceleration (Treiber et al. 2000; SUMO's MSCFModel_IDM form).
 
     ``a = α (1 - (v/v_des)^δ - (s*/s)^2)`` with the same s* as paper eq. 4.
@@ -217,7 +168,7 @@ def idm_accel(v: FloatLike, gap: FloatLike, dv: FloatLike, p: DriverParams) -> F
     return m
 
 
-def desired_accel(v: FloatLike, gap: FloatLike, dv: FloatLike, p: DriverParams) -> FloatArray:
+def desired_accel(v: FloatLike, gap: FloatLike, dv: FloatLike, p: Driver) -> FloatArray:
     """Desired acceleration a_des (paper eq. 3), dispatching on ``p.model``.
 
     Args:
@@ -279,7 +230,7 @@ def step_speeds(
     v_leader: FloatLike,
     g: FloatLike,
     gc_prev: FloatLike,
-    p: DriverParams,
+    p: Driver,
     dt: float,
 ) -> tuple[FloatArray, FloatArray, FloatArray, int]:
     """One truth step for a platoon (paper eqs. 2-6, explicit Euler as imposed in SUMO).

@@ -25,9 +25,8 @@ from jadsumo.analysis.twin import twin_comparison
 from jadsumo.experiments.run import run_scenario
 from jadsumo.scenario.loading import load_scenario
 from jadsumo.sim.network import ABV_ID
-from jadsumo.truth.drivers import driver_params
 from jadsumo.truth.idm import compensate_gradient, gradient_accel, idm_plus_accel
-from jadsumo.truth.road import RoadGeometry, grade
+from jadsumo.truth.road import grade
 
 
 def _travel(rows: list[tuple[str, float, float, float]]) -> pd.DataFrame:
@@ -213,12 +212,11 @@ def lone_vehicle_travel_time(s_name: str, overrides: list[str]) -> float:
     2-6) by explicit Euler: inserted with its front at one vehicle length (departPos="base")
     at v_des, counted in steps until the front reaches the exit."""
     s = load_scenario(s_name, overrides)
-    p, r, dt = driver_params(s), s.road, s.driver.step_s
-    road = RoadGeometry(r.length_m, r.sag_begin_m, r.sag_end_m, r.grade_down, r.grade_up)
+    p, road, dt = s.driver, s.road, s.driver.step_s
     x, v = s.driver.length_m, s.driver.v_des_mps
     gc = float(grade(x, road))
     n = 0
-    while x < r.length_m:
+    while x < road.length_m:
         g = float(grade(x, road))
         gc = float(compensate_gradient(g, gc, p.lambda_per_s, dt))
         a = float(idm_plus_accel(v, math.inf, 0.0, p)) + float(gradient_accel(g, gc, p.theta_mps2))

@@ -27,9 +27,8 @@ from jadsumo.experiments.robustness import (
     twin_of,
 )
 from jadsumo.scenario.loading import load_scenario
-from jadsumo.scenario.schema import Scenario
-from jadsumo.truth.drivers import driver_params, driver_schedule
-from jadsumo.truth.idm import DriverParams
+from jadsumo.scenario.schema import Driver, Scenario
+from jadsumo.truth.drivers import driver_schedule
 from jadsumo.truth.kernel import advance_platoon
 
 FloatArray = np.ndarray[Any, np.dtype[np.float64]]
@@ -47,7 +46,7 @@ RAINY = ["driver.change_at_s=[300.0]", "driver.T_after_s=[1.4]", "driver.v_des_a
 
 
 def _platoon(
-    schedule: list[tuple[int, DriverParams]],
+    schedule: list[tuple[int, Driver]],
     pos: FloatArray,
     v: FloatArray,
     n_steps: int,
@@ -89,11 +88,13 @@ def test_schedule_switches_at_the_change_step() -> None:
     )  # fmt: skip
     sched = driver_schedule(s)
     assert [k for k, _ in sched] == [0, 12000, 36000]
-    base = driver_params(s)
+    base = s.driver
     assert sched[0][1] == base
     assert sched[1][1] == dataclasses.replace(base, T_s=1.3, v_des_mps=25.7)
     assert sched[2][1] == base  # dry again: the parameters of the start
-    assert driver_schedule(load_scenario("default")) == [(0, base)]
+    dry = load_scenario("default").driver
+    assert driver_schedule(load_scenario("default")) == [(0, dry)]
+    assert dataclasses.replace(base, change_at_s=(), T_after_s=(), v_des_after_mps=()) == dry
 
 
 def test_free_flow_converges_to_the_new_desired_speed() -> None:

@@ -36,9 +36,7 @@ def net_geometry(tmp_path_factory: pytest.TempPathFactory) -> tuple[LaneGeometry
 def test_net_slopes_equal_eq1(net_geometry: tuple[LaneGeometry, np.ndarray]) -> None:
     _, shape = net_geometry
     s = load_scenario("default")
-    from jadsumo.sim.network import road_geometry
-
-    road = road_geometry(s)
+    road = s.road
     x, z = shape[:, 0], shape[:, 2]
     slope = np.diff(z) / np.diff(x)
     # every point of every segment: the chord slope is within 1e-4 of G(p)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from jadsumo.scenario.loading import load_scenario
-from jadsumo.truth.drivers import driver_at, driver_params, driver_schedule
+from jadsumo.truth.drivers import driver_at, driver_schedule
 
 RAIN = [
     "driver.change_at_s=[1200.0, 4800.0]",
@@ -18,7 +18,7 @@ def test_the_schedule_starts_from_the_base_and_adds_each_change() -> None:
     s = load_scenario("default", RAIN)
     sched = driver_schedule(s)
     assert [k for k, _ in sched] == [0, 12000, 48000]
-    assert sched[0][1] == driver_params(s)
+    assert sched[0][1] == s.driver
     assert [(p.T_s, p.v_des_mps) for _, p in sched] == [(1.2, 27.0), (1.4, 24.3), (1.3, 25.0)]
     assert {p.alpha_mps2 for _, p in sched} == {1.25}  # the other parameters stay
 
@@ -33,4 +33,4 @@ def test_driver_at_follows_the_changes(t_s: float, v_des: float) -> None:
 
 def test_without_changes_the_base_holds_all_run() -> None:
     s = load_scenario("default")
-    assert driver_at(s, 0.0) == driver_at(s, 7000.0) == driver_params(s)
+    assert driver_at(s, 0.0) == driver_at(s, 7000.0) == s.driver

@@ -1,4 +1,4 @@
-"""Tests for jadsumo.truth.idm: road geometry and the IDM+ truth model (paper eqs. 1-6).
+"""Tests for jadsumo.truth.idm and jadsumo.truth.road: road geometry and the IDM+ truth model (paper eqs. 1-6).
 
 Expected values are worked out by hand in the comments (defaults: α = 1.25, β = 2.09, δ = 4,
 s0 = 3, T = 1.2, v_des = 27, θ = 9.81, λ = 2e-4; 27^4 = 531441, 2 sqrt(αβ) = 2 sqrt(2.6125)
@@ -15,8 +15,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from jadsumo.scenario.errors import ScenarioError
+from jadsumo.scenario.loading import load_scenario
+from jadsumo.scenario.schema import Driver, Road
 from jadsumo.truth.idm import (
-    DriverParams,
     compensate_gradient,
     desired_accel,
     desired_gap,
@@ -25,11 +27,11 @@ from jadsumo.truth.idm import (
     idm_plus_accel,
     step_speeds,
 )
-from jadsumo.truth.road import RoadGeometry, elevation, grade
+from jadsumo.truth.road import elevation, grade
 
-P = DriverParams()
+P = Driver()
 P_IDM = replace(P, model="idm")
-ROAD = RoadGeometry()
+ROAD = Road()
 TWO_SQRT_AB = 3.2326459750489227  # 2 * sqrt(1.25 * 2.09) = 2 * sqrt(2.6125)
 INF = np.inf
 NAN = np.nan
@@ -94,10 +96,11 @@ def test_elevation_derivative_is_grade() -> None:
 
 
 def test_road_validation() -> None:
-    with pytest.raises(ValueError):
-        RoadGeometry(sag_begin_m=8900.0, sag_end_m=8600.0)
-    with pytest.raises(ValueError):
-        RoadGeometry(sag_end_m=12000.0)
+    # the truth model takes the scenario's [road], validated once with the scenario
+    with pytest.raises(ScenarioError):
+        load_scenario("default", ["road.sag_begin_m=8900.0", "road.sag_end_m=8600.0"])
+    with pytest.raises(ScenarioError):
+        load_scenario("default", ["road.sag_end_m=12000.0"])
 
 
 # --------------------------------------------------------------------------------------------
@@ -203,12 +206,11 @@ def test_zero_gap_gives_minus_inf_without_warnings() -> None:
 
 
 def test_driver_validation() -> None:
-    with pytest.raises(ValueError):
-        DriverParams(s0_m=0.0)
-    with pytest.raises(ValueError):
-        DriverParams(alpha_mps2=0.0)
-    with pytest.raises(ValueError):
-        DriverParams(model="krauss")  # type: ignore[arg-type]
+    # the truth model takes the scenario's [driver], validated once with the scenario
+    with pytest.raises(ScenarioError):
+        load_scenario("default", ["driver.alpha_mps2=0.0"])
+    with pytest.raises(ScenarioError):
+        load_scenario("default", ["driver.model='krauss'"])
 
 
 # --------------------------------------------------------------------------------------------
@@ -343,7 +345,7 @@ def test_step_speeds_safety_clip() -> None:
 
 
 @pytest.mark.parametrize("params", [P, P_IDM, replace(P, delta=3.5)])
-def test_step_speeds_matches_public_functions(params: DriverParams) -> None:
+def test_step_speeds_matches_public_functions(params: Driver) -> None:
     rng = np.random.default_rng(7)
     n, dt = 300, 0.1
     v = rng.uniform(0.0, 27.0, n)

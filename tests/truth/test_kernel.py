@@ -23,21 +23,22 @@ from typing import Any
 import numpy as np
 import pytest
 
+from jadsumo.scenario.schema import Driver, Road
 from jadsumo.truth import idm as truth
 from jadsumo.truth.fuel import vt_micro_rate
-from jadsumo.truth.idm import DriverParams, step_speeds
+from jadsumo.truth.idm import step_speeds
 from jadsumo.truth.kernel import advance_platoon
-from jadsumo.truth.road import RoadGeometry, grade
+from jadsumo.truth.road import grade
 
 FloatArray = truth.FloatArray
 IntArray = np.ndarray[Any, np.dtype[np.intp]]
 StepResult = tuple[FloatArray, FloatArray, FloatArray, FloatArray, IntArray, int, int]
 
-ROAD = RoadGeometry()
+ROAD = Road()
 # the cosim's grade table: shape points at the entrance, every metre through the sag, the exit
 TABLE_LANE = np.concatenate(([0.0], np.arange(8600.0, 8901.0, 1.0), [10000.0]))
 TABLE_GRADE = grade(TABLE_LANE, ROAD)
-P = DriverParams()
+P = Driver()
 EXACT_DELTAS = (1.0, 2.0, 4.0)  # no np.power in truth.py
 
 
@@ -72,7 +73,7 @@ class _NumpyWithLibmPow:
 
 
 def reference_step(
-    pos: FloatArray, v: FloatArray, gc: FloatArray, p: DriverParams, dt: float, n_fresh: int
+    pos: FloatArray, v: FloatArray, gc: FloatArray, p: Driver, dt: float, n_fresh: int
 ) -> StepResult:
     """cosim.py's numpy block; returns (pos_next, v_new, gc_next, accel, idx, n_clip, n_neg)."""
     n = len(pos)
@@ -98,7 +99,7 @@ def kernel_call(
     pos: FloatArray,
     v: FloatArray,
     gc: FloatArray,
-    p: DriverParams,
+    p: Driver,
     dt: float,
     n_fresh: int,
     v_new: FloatArray,
@@ -138,7 +139,7 @@ N_SPARE = 3  # output arrays are longer than the platoon: the tail must stay unt
 
 
 def kernel_step(
-    pos: FloatArray, v: FloatArray, gc: FloatArray, p: DriverParams, dt: float, n_fresh: int
+    pos: FloatArray, v: FloatArray, gc: FloatArray, p: Driver, dt: float, n_fresh: int
 ) -> StepResult:
     """The kernel on copies of the state, in the same return layout as reference_step.
 
@@ -177,7 +178,7 @@ def assert_same_step(a: StepResult, b: StepResult) -> None:
 
 
 def random_platoon(
-    rng: np.random.Generator, n: int, p: DriverParams
+    rng: np.random.Generator, n: int, p: Driver
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Positions (front to back), speeds and compensated gradients of a random platoon.
 
@@ -209,7 +210,7 @@ def random_platoon(
     return pos, v, gc
 
 
-def _params(model: str, delta: float) -> DriverParams:
+def _params(model: str, delta: float) -> Driver:
     return replace(P, model=model, delta=delta)  # type: ignore[arg-type]
 
 
