@@ -42,7 +42,7 @@ from jadsumo.sim.recorder import Recorder
 from jadsumo.sim.sumo import SumoSession
 from jadsumo.truth.drivers import driver_schedule
 from jadsumo.truth.fuel import vt_micro_rate_scalar
-from jadsumo.truth.kernel import advance_platoon
+from jadsumo.truth.kernel import advance_platoon, kernel_driver
 from jadsumo.truth.loops import LoopMeter
 from jadsumo.truth.road import grade
 
@@ -168,13 +168,13 @@ def simulate(
     mode = "free"
     changes = driver_schedule(scenario)  # [(first step, params)]; the [driver] changes
     params = changes.pop(0)[1]
+    kdriver = kernel_driver(params)
     road = scenario.road
     geom = files.geometry
     # grade as a function of lane position: both maps are linear between the shape points,
     # so interpolating this table is exact
     table_lane = geom.to_lane_pos(geom.shape_x)
     table_grade = grade(geom.shape_x, road)
-    is_idm = params.model == "idm"
     det_ids = loop_ids(scenario)
     rec = Recorder(scenario, loop_chainages(scenario), det_ids, record_trajectories=record)
     stats = RunStats()
@@ -200,6 +200,7 @@ def simulate(
             t0 = clock()
             if changes and k == changes[0][0]:
                 params = changes.pop(0)[1]
+                kdriver = kernel_driver(params)
             n = len(plat.ids)
             if n and not sumo_drives:
                 v_old = plat.v
@@ -211,10 +212,8 @@ def simulate(
                     p_abv, p_lead = plat.pos[i], (plat.pos[i - 1] if i else np.inf)
                     fuel_abv = plat.fuel[i]
                 n_changed, n_clip, n_neg = advance_platoon(
-                    plat.pos, v_old, plat.gc, table_lane, table_grade, params.length_m,
-                    params.v_des_mps, params.alpha_mps2, params.beta_mps2, params.delta,
-                    params.s0_m, params.T_s, params.theta_mps2, params.lambda_per_s,
-                    is_idm, dt, plat.n_fresh, v_new, plat.accel, idx, plat.fuel,
+                    plat.pos, v_old, plat.gc, table_lane, table_grade, kdriver, dt,
+                    plat.n_fresh, v_new, plat.accel, idx, plat.fuel,
                 )  # fmt: skip
                 stats.safety_clips += n_clip
                 stats.collisions += n_neg

@@ -38,13 +38,48 @@ cache) so that the kernel is recompiled with the new fuel model.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 from numpy.typing import NDArray
 
 from jadsumo.numeric import njit
+from jadsumo.scenario.schema import Driver
 from jadsumo.truth.fuel import vt_micro_rate_scalar
 
-__all__ = ["advance_platoon"]
+__all__ = ["KernelDriver", "advance_platoon", "kernel_driver"]
+
+
+class KernelDriver(NamedTuple):
+    """The driver parameters :func:`advance_platoon` reads, as one numba-friendly argument
+    (a named tuple of plain floats; build it with :func:`kernel_driver`)."""
+
+    length: float  # vehicle length [m]
+    v_des: float  # desired speed v_des [m/s]
+    alpha: float  # maximum acceleration α [m/s²]
+    beta: float  # comfortable deceleration β [m/s²]
+    delta: float  # free-road exponent δ [-]
+    s0: float  # standstill gap s0 [m]
+    T: float  # desired time headway T [s]
+    theta: float  # gradient sensitivity θ [m/s²]
+    lam: float  # gradient-compensation rate λ [1/s]
+    model_is_idm: bool  # True: IDM (sum form); False: IDM+ (min form)
+
+
+def kernel_driver(driver: Driver) -> KernelDriver:
+    """The kernel's parameters from the scenario's ``[driver]`` (or a mid-run replacement)."""
+    return KernelDriver(
+        length=float(driver.length_m),
+        v_des=float(driver.v_des_mps),
+        alpha=float(driver.alpha_mps2),
+        beta=float(driver.beta_mps2),
+        delta=float(driver.delta),
+        s0=float(driver.s0_m),
+        T=float(driver.T_s),
+        theta=float(driver.theta_mps2),
+        lam=float(driver.lambda_per_s),
+        model_is_idm=driver.model == "idm",
+    )
 
 
 @njit
@@ -84,16 +119,7 @@ def advance_platoon(
     gc: NDArray[np.float64],
     table_lane: NDArray[np.float64],
     table_grade: NDArray[np.float64],
-    length: float,
-    v_des: float,
-    alpha: float,
-    beta: float,
-    delta: float,
-    s0: float,
-    T: float,
-    theta: float,
-    lam: float,
-    model_is_idm: bool,
+    driver: KernelDriver,
     dt: float,
     n_fresh: int,
     v_new_out: NDArray[np.float64],
@@ -113,7 +139,16 @@ def advance_platoon(
         pos += v_new * dt
         fuel_ml += fuel.vt_micro_rate(v, accel) * dt * 1000
 
-    (see the module docstring for δ not in {1, 2, 4}).
+    with ``driver = kernel_driver(params)`` (see the module docstring for δ not in {1, 2, 4}).
+
+    Why one fused function of ~150 lines: it is the co-simulation's hot loop (every vehicle,
+    every Δt_vt). Split into helpers, numba does not inline a call that takes arrays (~25 ns
+    each for refcounting), and split into passes (gaps, grades, IDM+, move) it would re-read
+    the arrays and lose the interpolation segment hint carried from vehicle to vehicle. The
+    positions are advanced in place, so the leader's position and speed before the step are
+    carried in scalars through the same pass. And the bit-for-bit contract with
+    :func:`jadsumo.truth.idm.step_speeds` is easiest to check with its operations in one
+    place, in its order. The fuel has a loop of its own (see the comment there).
 
     Args:
         pos: Lane positions of the vehicle fronts [m]; advanced in place by ``v_new * dt``.
@@ -121,16 +156,8 @@ def advance_platoon(
         gc: Compensated gradients G_c(t - dt) [-]; overwritten with G_c(t) (eq. 6).
         table_lane: Lane positions of the grade table [m], sorted ascending, non-empty.
         table_grade: Grade at each ``table_lane`` node [-] (same length).
-        length: Vehicle length [m] (gap = leader's front - length - own front).
-        v_des: Desired speed [m/s].
-        alpha: Maximum acceleration α [m/s²].
-        beta: Comfortable deceleration β [m/s²].
-        delta: Free-road exponent δ [-].
-        s0: Standstill gap s0 [m].
-        T: Desired time headway [s].
-        theta: Gradient sensitivity θ [m/s²].
-        lam: Gradient-compensation rate λ [1/s].
-        model_is_idm: ``True`` for IDM (sum form), ``False`` for IDM+ (min form).
+        driver: The driver parameters (:func:`kernel_driver`); gap = leader's front -
+            ``driver.length`` - own front.
         dt: Time step [s], > 0.
         n_fresh: The last ``n_fresh`` vehicles are listed in ``changed_idx_out`` whatever
             their speed (new vehicles whose speed SUMO must be told once); clamped to
@@ -171,13 +198,16 @@ def advance_platoon(
     ):
         raise ValueError("v, gc, fuel_ml and the output arrays must be at least as long as pos")
 
+    length, T, s0, delta, model_is_idm = (
+        driver.length, driver.T, driver.s0, driver.delta, driver.model_is_idm
+    )  # fmt: skip
     # scalar factors, formed exactly as truth.step_speeds and its helpers form them
     inv_dt = 1.0 / dt
-    inv_v_des = 1.0 / v_des
-    dv_factor = 0.5 / np.sqrt(alpha * beta)
-    alpha_dt = alpha * dt
-    theta_dt = theta * dt
-    lam_dt = lam * dt
+    inv_v_des = 1.0 / driver.v_des
+    dv_factor = 0.5 / np.sqrt(driver.alpha * driver.beta)
+    alpha_dt = driver.alpha * dt
+    theta_dt = driver.theta * dt
+    lam_dt = driver.lam * dt
     first_forced = n - min(max(n_fresh, 0), n)
     last = table_lane.shape[0] - 1
     v_start = np.empty(n)  # v(t) [m/s], kept for the fuel loop (v_new_out may alias v)

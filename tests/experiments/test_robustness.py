@@ -29,7 +29,7 @@ from jadsumo.experiments.robustness import (
 from jadsumo.scenario.loading import load_scenario
 from jadsumo.scenario.schema import Driver, Scenario
 from jadsumo.truth.drivers import driver_schedule
-from jadsumo.truth.kernel import advance_platoon
+from jadsumo.truth.kernel import advance_platoon, kernel_driver
 
 FloatArray = np.ndarray[Any, np.dtype[np.float64]]
 DT = 0.1
@@ -68,9 +68,7 @@ def _platoon(
         p_lead = pos[0]
         v_new = np.empty(n)
         advance_platoon(
-            pos, v, gc, FLAT_LANE, FLAT_GRADE, p.length_m, p.v_des_mps, p.alpha_mps2,
-            p.beta_mps2, p.delta, p.s0_m, p.T_s, p.theta_mps2, p.lambda_per_s,
-            p.model == "idm", DT, 0, v_new, acc, idx, fuel,
+            pos, v, gc, FLAT_LANE, FLAT_GRADE, kernel_driver(p), DT, 0, v_new, acc, idx, fuel
         )  # fmt: skip
         if v_lead is not None:
             v_new[0] = v_lead

@@ -27,7 +27,7 @@ from jadsumo.scenario.schema import Driver, Road
 from jadsumo.truth import idm as truth
 from jadsumo.truth.fuel import vt_micro_rate
 from jadsumo.truth.idm import step_speeds
-from jadsumo.truth.kernel import advance_platoon
+from jadsumo.truth.kernel import advance_platoon, kernel_driver
 from jadsumo.truth.road import grade
 
 FloatArray = truth.FloatArray
@@ -110,28 +110,9 @@ def kernel_call(
     if fuel is None:
         fuel = np.zeros(len(pos))
     return advance_platoon(
-        pos,
-        v,
-        gc,
-        TABLE_LANE,
-        TABLE_GRADE,
-        p.length_m,
-        p.v_des_mps,
-        p.alpha_mps2,
-        p.beta_mps2,
-        p.delta,
-        p.s0_m,
-        p.T_s,
-        p.theta_mps2,
-        p.lambda_per_s,
-        p.model == "idm",
-        dt,
-        n_fresh,
-        v_new,
-        accel,
-        idx,
+        pos, v, gc, TABLE_LANE, TABLE_GRADE, kernel_driver(p), dt, n_fresh, v_new, accel, idx,
         fuel,
-    )
+    )  # fmt: skip
 
 
 SENTINEL = -12345.0
@@ -355,10 +336,7 @@ def kernel_grade(x: FloatArray, xp: FloatArray, fp: FloatArray) -> FloatArray:
     n = len(x)
     gc = np.full(n, np.inf)
     out = (np.empty(n), np.empty(n), np.empty(n, dtype=np.intp), np.zeros(n))
-    advance_platoon(
-        x.copy(), np.full(n, 20.0), gc, xp, fp, 4.0, 27.0, 1.25, 2.09, 4.0, 3.0, 1.2, 9.81,
-        2e-4, False, 0.1, 0, *out,
-    )  # fmt: skip
+    advance_platoon(x.copy(), np.full(n, 20.0), gc, xp, fp, kernel_driver(P), 0.1, 0, *out)
     return gc
 
 
@@ -447,8 +425,7 @@ def test_validation() -> None:
         kernel_call(pos, v, gc, P, 0.1, 0, *ok, np.zeros(n - 1))
     with pytest.raises(ValueError, match="non-empty"):
         advance_platoon(
-            pos, v, gc, TABLE_LANE, TABLE_GRADE[:-1], 4.0, 27.0, 1.25, 2.09, 4.0, 3.0, 1.2,
-            9.81, 2e-4, False, 0.1, 0, *ok, np.zeros(n),
+            pos, v, gc, TABLE_LANE, TABLE_GRADE[:-1], kernel_driver(P), 0.1, 0, *ok, np.zeros(n)
         )  # fmt: skip
 
 
