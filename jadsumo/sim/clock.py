@@ -41,8 +41,7 @@ from jadsumo.sim.network import ABV_ID, NetworkFiles, loop_chainages, loop_ids
 from jadsumo.sim.recorder import Recorder
 from jadsumo.sim.sumo import SumoSession
 from jadsumo.truth.drivers import driver_schedule
-from jadsumo.truth.fuel import vt_micro_rate_scalar
-from jadsumo.truth.kernel import advance_platoon, kernel_driver
+from jadsumo.truth.kernel import advance_platoon, idm_step_accel, kernel_driver
 from jadsumo.truth.loops import LoopMeter
 from jadsumo.truth.road import grade
 
@@ -206,38 +205,29 @@ def simulate(
                 v_old = plat.v
                 v_new = np.empty(n)
                 plat.accel = np.empty(n)
-                idx = np.empty(n + 1, dtype=np.intp)
+                idx = np.empty(n, dtype=np.intp)
+                abv_i, abv_cmd = -1, np.nan  # no AbV under command: everyone by IDM+
                 if jad is not None and abv_on_road:
                     i = plat.ids.index(ABV_ID)
-                    p_abv, p_lead = plat.pos[i], (plat.pos[i - 1] if i else np.inf)
-                    fuel_abv = plat.fuel[i]
+                    if k % every_ctrl == 0:
+                        x_abv = float(geom.to_chainage(plat.pos[i]))
+                        a_idm = idm_step_accel(
+                            plat.pos, v_old, plat.gc, i, table_lane, table_grade, kdriver, dt
+                        )
+                        a_ctrl, mode = jad.acceleration(k * dt, x_abv, v_old[i], a_idm)
+                        abv_a = a_ctrl if mode in ("slow-in", "hold") else None
+                    if abv_a is not None:
+                        abv_i, abv_cmd = i, abv_a
                 n_changed, n_clip, n_neg = advance_platoon(
                     plat.pos, v_old, plat.gc, table_lane, table_grade, kdriver, dt,
-                    plat.n_fresh, v_new, plat.accel, idx, plat.fuel,
+                    plat.n_fresh, abv_i, abv_cmd, v_new, plat.accel, idx, plat.fuel,
                 )  # fmt: skip
                 stats.safety_clips += n_clip
                 stats.collisions += n_neg
                 stats.vehicle_steps += n
-                if jad is not None and abv_on_road:
-                    if k % every_ctrl == 0:
-                        x_abv = float(geom.to_chainage(p_abv))
-                        a_ctrl, mode = jad.acceleration(k * dt, x_abv, v_old[i], plat.accel[i])
-                        abv_a = a_ctrl if mode in ("slow-in", "hold") else None
-                    if abv_a is not None:
-                        # the controller's command, still under the truth model's safety clip
-                        gap_abv = p_lead - params.length_m - p_abv
-                        v_cmd = min(max(0.0, v_old[i] + abv_a * dt), max(0.0, gap_abv / dt))
-                        v_new[i] = v_cmd
-                        plat.accel[i] = (v_cmd - v_old[i]) / dt
-                        plat.pos[i] = p_abv + v_cmd * dt
-                        plat.fuel[i] = (
-                            fuel_abv + vt_micro_rate_scalar(v_old[i], plat.accel[i]) * dt * 1000.0
-                        )
-                        idx[n_changed] = i  # (sent twice at worst: harmless)
-                        n_changed += 1
-                    if k % every_ctrl == 0:
-                        v_rec = np.nan if abv_a is None else v_new[i]
-                        jad.record(k * dt, x_abv, v_old[i], v_rec, mode)
+                if jad is not None and abv_on_road and k % every_ctrl == 0:
+                    v_rec = np.nan if abv_a is None else v_new[i]
+                    jad.record(k * dt, x_abv, v_old[i], v_rec, mode)
                 if plat.n_fresh:
                     sim.take_control(plat.ids[n - plat.n_fresh :])
                     plat.n_fresh = 0

@@ -5,7 +5,10 @@
 at each vehicle (``np.interp`` on the lane-position table), :func:`jadsumo.truth.idm.step_speeds`
 (paper eqs. 2-6 with the safety clip), the collision count, the list of speeds to send to
 SUMO, the Euler position update, and each vehicle's VT-Micro fuel for the step
-(:func:`jadsumo.truth.fuel.vt_micro_rate_scalar`, accumulated into ``fuel_ml``).
+(:func:`jadsumo.truth.fuel.vt_micro_rate_scalar`, accumulated into ``fuel_ml``). One vehicle,
+the AbV, may instead follow a commanded acceleration (the JAD controller's, paper eq. 17)
+under the same safety clip; :func:`idm_step_accel` gives the controller the AbV's own IDM+
+acceleration of the step, from the same kernel.
 
 Bit-for-bit equality with the numpy path. The kernel repeats the floating-point operations of
 :func:`jadsumo.truth.idm.step_speeds` and its private helpers in the same order on the same
@@ -47,7 +50,7 @@ from jadsumo.numeric import njit
 from jadsumo.scenario.schema import Driver
 from jadsumo.truth.fuel import vt_micro_rate_scalar
 
-__all__ = ["KernelDriver", "advance_platoon", "kernel_driver"]
+__all__ = ["KernelDriver", "advance_platoon", "idm_step_accel", "kernel_driver"]
 
 
 class KernelDriver(NamedTuple):
@@ -113,6 +116,18 @@ def _np_fmax(a: float, b: float) -> float:
 
 
 @njit
+def _py_min(a: float, b: float) -> float:
+    """Python's ``min(a, b)``: ``b`` only if ``b < a`` (so NaN in ``b`` is never chosen)."""
+    return b if b < a else a
+
+
+@njit
+def _py_max(a: float, b: float) -> float:
+    """Python's ``max(a, b)``: ``b`` only if ``b > a`` (so NaN in ``b`` is never chosen)."""
+    return b if b > a else a
+
+
+@njit
 def advance_platoon(
     pos: NDArray[np.float64],
     v: NDArray[np.float64],
@@ -122,6 +137,8 @@ def advance_platoon(
     driver: KernelDriver,
     dt: float,
     n_fresh: int,
+    abv_index: int,
+    abv_accel: float,
     v_new_out: NDArray[np.float64],
     accel_out: NDArray[np.float64],
     changed_idx_out: NDArray[np.intp],
@@ -135,7 +152,10 @@ def advance_platoon(
         g = np.interp(pos, table_lane, table_grade)
         v_new, gc, accel, n_clipped = truth.step_speeds(v, gap, v_leader, g, gc, params, dt)
         n_negative_gaps = count(gap[1:] < 0)
-        changed = flatnonzero((v_new != v) | (index >= n - n_fresh))
+        if abv_accel == abv_accel:  # a commanded AbV, a = abv_index, instead of its IDM+ step
+            v_new[a] = min(max(0.0, v[a] + abv_accel * dt), max(0.0, gap[a] / dt))
+            accel[a] = (v_new[a] - v[a]) / dt  # (and n_clipped counts its own clip)
+        changed = flatnonzero((v_new != v) | (index >= n - n_fresh) | (commanded AbV))
         pos += v_new * dt
         fuel_ml += fuel.vt_micro_rate(v, accel) * dt * 1000
 
@@ -162,6 +182,13 @@ def advance_platoon(
         n_fresh: The last ``n_fresh`` vehicles are listed in ``changed_idx_out`` whatever
             their speed (new vehicles whose speed SUMO must be told once); clamped to
             ``[0, n]``.
+        abv_index: Index of the AbV in the platoon, or -1 (none).
+        abv_accel: The AbV's commanded acceleration [m/s²] for this step, or NaN: the AbV
+            drives by IDM+ like everyone else. A commanded AbV moves at
+            ``min(max(0, v + a dt), max(0, gap/dt))`` (Python's ``min``/``max``, the gap
+            divided by dt: the clock's operations before this law moved into the kernel),
+            its acceleration is ``(v_new - v)/dt``, it is always listed in
+            ``changed_idx_out``, and its G_c, position and fuel are updated as everyone's.
         v_new_out: Output, speeds v(t + dt) [m/s]; length >= n; may alias ``v``.
         accel_out: Output, realised accelerations (v_new - v)/dt [m/s²]; length >= n.
         changed_idx_out: Output, int64, length >= n; ``[:n_changed]`` receives the indices
@@ -176,8 +203,9 @@ def advance_platoon(
 
     Returns:
         ``(n_changed, n_clipped, n_negative_gaps)``: entries written to ``changed_idx_out``,
-        vehicles whose speed the safety clip reduced, and followers whose gap before the move
-        was negative (overlap).
+        vehicles whose speed the safety clip reduced (a commanded AbV's: below
+        ``max(0, v + a dt)``), and followers whose gap before the move was negative
+        (overlap).
 
     Raises:
         ValueError: If ``dt <= 0``, the table is empty or its two arrays differ in length, or
@@ -288,16 +316,24 @@ def advance_platoon(
         dg *= theta_dt
         v_raw = m - dg
         v_raw += v_i
-        # non-negativity and safety clip
-        v_next = _np_maximum(_np_minimum(v_raw, gap * inv_dt), 0.0)
+        if i == abv_index and abv_accel == abv_accel:
+            # the AbV's commanded acceleration, under the same safety clip
+            v_raw = _py_max(0.0, v_i + abv_accel * dt)
+            v_next = _py_min(v_raw, _py_max(0.0, gap / dt))
+            a_i = (v_next - v_i) / dt
+            forced = True
+        else:
+            # non-negativity and safety clip
+            v_next = _np_maximum(_np_minimum(v_raw, gap * inv_dt), 0.0)
+            a_i = (v_next - v_i) * inv_dt
+            forced = i >= first_forced
         if v_next < v_raw:
             n_clipped += 1
 
-        a_i = (v_next - v_i) * inv_dt
         accel_out[i] = a_i
         v_start[i] = v_i
         gc[i] = gc_next
-        if v_next != v_i or i >= first_forced:
+        if v_next != v_i or forced:
             changed_idx_out[n_changed] = i
             n_changed += 1
         v_new_out[i] = v_next
@@ -310,3 +346,28 @@ def advance_platoon(
     for i in range(n):
         fuel_ml[i] += vt_micro_rate_scalar(v_start[i], accel_out[i]) * dt * 1000.0
     return n_changed, n_clipped, n_negative
+
+
+def idm_step_accel(
+    pos: NDArray[np.float64],
+    v: NDArray[np.float64],
+    gc: NDArray[np.float64],
+    i: int,
+    table_lane: NDArray[np.float64],
+    table_grade: NDArray[np.float64],
+    driver: KernelDriver,
+    dt: float,
+) -> float:
+    """The acceleration [m/s²] vehicle ``i`` would realise this step by IDM+ (eqs. 2-6, safety
+    clip included): :func:`advance_platoon` on copies of the two-vehicle slice [leader, i]
+    (``i`` alone at the front), nothing of the platoon changed. Bit for bit what the whole
+    platoon's step gives vehicle ``i``: its step reads only its own state and its leader's.
+    The JAD controller needs this value for the AbV before it decides the AbV's command."""
+    lo = max(i - 1, 0)
+    m = i + 1 - lo
+    accel = np.empty(m)
+    advance_platoon(
+        pos[lo : i + 1].copy(), v[lo : i + 1], gc[lo : i + 1].copy(), table_lane, table_grade,
+        driver, dt, 0, -1, np.nan, np.empty(m), accel, np.empty(m, dtype=np.intp), np.zeros(m),
+    )  # fmt: skip
+    return float(accel[-1])

@@ -68,7 +68,8 @@ def _platoon(
         p_lead = pos[0]
         v_new = np.empty(n)
         advance_platoon(
-            pos, v, gc, FLAT_LANE, FLAT_GRADE, kernel_driver(p), DT, 0, v_new, acc, idx, fuel
+            pos, v, gc, FLAT_LANE, FLAT_GRADE, kernel_driver(p), DT, 0, -1, np.nan, v_new, acc,
+            idx, fuel,
         )  # fmt: skip
         if v_lead is not None:
             v_new[0] = v_lead

@@ -149,7 +149,7 @@ def test_loops_read_a_standing_queue(tmp_path: Path, monkeypatch: pytest.MonkeyP
     steps = [0]
 
     def stopping_front(pos, v, gc, *args):  # type: ignore[no-untyped-def]
-        dt, v_new, changed = args[3], args[5], args[7]
+        dt, v_new, changed = args[3], args[7], args[9]
         p0, v0 = float(pos[0]), float(v[0])
         n_changed, n_clip, n_neg = real(pos, v, gc, *args)
         steps[0] += 1
@@ -208,7 +208,7 @@ def test_collision_counter_can_fail(tmp_path: Path, monkeypatch: pytest.MonkeyPa
     calls = [0]
 
     def blind(pos, v, gc, *args):  # type: ignore[no-untyped-def]
-        dt, v_new, changed = args[3], args[5], args[7]
+        dt, v_new, changed = args[3], args[7], args[9]
         p_old = pos.copy()
         _, n_clip, n_neg = real(pos, v, gc, *args)
         calls[0] += 1

@@ -25,9 +25,9 @@ import pytest
 
 from jadsumo.scenario.schema import Driver, Road
 from jadsumo.truth import idm as truth
-from jadsumo.truth.fuel import vt_micro_rate
+from jadsumo.truth.fuel import vt_micro_rate, vt_micro_rate_scalar
 from jadsumo.truth.idm import step_speeds
-from jadsumo.truth.kernel import advance_platoon, kernel_driver
+from jadsumo.truth.kernel import advance_platoon, idm_step_accel, kernel_driver
 from jadsumo.truth.road import grade
 
 FloatArray = truth.FloatArray
@@ -106,12 +106,14 @@ def kernel_call(
     accel: FloatArray,
     idx: IntArray,
     fuel: FloatArray | None = None,
+    abv_index: int = -1,
+    abv_accel: float = np.nan,
 ) -> tuple[int, int, int]:
     if fuel is None:
         fuel = np.zeros(len(pos))
     return advance_platoon(
-        pos, v, gc, TABLE_LANE, TABLE_GRADE, kernel_driver(p), dt, n_fresh, v_new, accel, idx,
-        fuel,
+        pos, v, gc, TABLE_LANE, TABLE_GRADE, kernel_driver(p), dt, n_fresh, abv_index,
+        abv_accel, v_new, accel, idx, fuel,
     )  # fmt: skip
 
 
@@ -336,7 +338,9 @@ def kernel_grade(x: FloatArray, xp: FloatArray, fp: FloatArray) -> FloatArray:
     n = len(x)
     gc = np.full(n, np.inf)
     out = (np.empty(n), np.empty(n), np.empty(n, dtype=np.intp), np.zeros(n))
-    advance_platoon(x.copy(), np.full(n, 20.0), gc, xp, fp, kernel_driver(P), 0.1, 0, *out)
+    advance_platoon(
+        x.copy(), np.full(n, 20.0), gc, xp, fp, kernel_driver(P), 0.1, 0, -1, np.nan, *out
+    )
     return gc
 
 
@@ -425,8 +429,116 @@ def test_validation() -> None:
         kernel_call(pos, v, gc, P, 0.1, 0, *ok, np.zeros(n - 1))
     with pytest.raises(ValueError, match="non-empty"):
         advance_platoon(
-            pos, v, gc, TABLE_LANE, TABLE_GRADE[:-1], kernel_driver(P), 0.1, 0, *ok, np.zeros(n)
+            pos, v, gc, TABLE_LANE, TABLE_GRADE[:-1], kernel_driver(P), 0.1, 0, -1, np.nan, *ok,
+            np.zeros(n),
         )  # fmt: skip
+
+
+# --------------------------------------------------------------------------------------------
+# The AbV under command
+# --------------------------------------------------------------------------------------------
+
+
+def commanded_reference(
+    pos: FloatArray, v: FloatArray, gc: FloatArray, p: Driver, dt: float, i: int, a: float
+) -> tuple[StepResult, FloatArray]:
+    """The clock's law before it moved into the kernel: the whole platoon by IDM+
+    (reference_step), then the AbV's speed, acceleration, position and fuel overwritten in
+    Python (Python's min/max, the gap divided by dt), the AbV appended to the changed list.
+    Returns the step and the fuel added per vehicle [ml]."""
+    pos_next, v_new, gc_next, accel, idx, n_clip, n_neg = reference_step(pos, v, gc, p, dt, 0)
+    fuel = vt_micro_rate(v, accel) * dt * 1000.0
+    p_lead = pos[i - 1] if i else np.inf
+    gap = p_lead - p.length_m - pos[i]
+    v_cmd = min(max(0.0, v[i] + a * dt), max(0.0, gap / dt))
+    v_new, accel, pos_next = v_new.copy(), accel.copy(), pos_next.copy()
+    v_new[i] = v_cmd
+    accel[i] = (v_cmd - v[i]) / dt
+    pos_next[i] = pos[i] + v_cmd * dt
+    fuel[i] = vt_micro_rate_scalar(v[i], accel[i]) * dt * 1000.0
+    idx = np.unique(np.append(idx, i))
+    return (pos_next, v_new, gc_next, accel, idx, n_clip, n_neg), fuel
+
+
+@pytest.mark.parametrize("a_cmd", [-1.0, -0.2, 0.0, 0.7, 30.0, -300.0])
+def test_commanded_abv_is_the_clocks_law(a_cmd: float) -> None:
+    """A commanded AbV moves exactly as the clock moved it when it overwrote the kernel's IDM+
+    step (speed, acceleration, position and fuel bit for bit), everyone else as before; a
+    command the gap cannot take is clipped to gap/dt (and counted), one below -v/dt stops."""
+    rng = np.random.default_rng([7, int(a_cmd * 10) % 1000])
+    clipped = 0
+    for n in (1, 2, 50):
+        for _ in range(4):
+            pos, v, gc = random_platoon(rng, n, P)
+            i = int(rng.integers(0, n))
+            ref, fuel_ref = commanded_reference(pos, v, gc, P, 0.1, i, a_cmd)
+            pos_k, v_k, gc_k = pos.copy(), v.copy(), gc.copy()
+            v_new, accel = np.empty(n), np.empty(n)
+            idx, fuel = np.empty(n, dtype=np.intp), np.zeros(n)
+            n_changed, n_clip, n_neg = kernel_call(
+                pos_k, v_k, gc_k, P, 0.1, 0, v_new, accel, idx, fuel, i, a_cmd
+            )
+            names = ("pos", "v_new", "gc", "accel", "changed_idx")
+            got = (pos_k, v_new, gc_k, accel, idx[:n_changed])
+            for name, x, y in zip(names, got, ref[:5], strict=True):
+                assert_bitwise(x, y, name)
+            assert_bitwise(fuel[i], fuel_ref[i], "fuel of the AbV")
+            np.testing.assert_allclose(fuel, fuel_ref, rtol=1e-12, atol=0.0)
+            assert n_neg == ref[6]
+            # the clip count: everyone else's IDM+ clips, and the AbV's own instead of its
+            # IDM+ one
+            gap = (pos[i - 1] - P.length_m - pos[i]) if i else np.inf
+            v_lead = v[i - 1] if i else np.nan
+            g = np.interp(pos[i], TABLE_LANE, TABLE_GRADE)
+            idm_clipped = step_speeds(v[i], gap, v_lead, g, gc[i], P, 0.1)[3]
+            abv_clipped = int(v_new[i] < max(0.0, v[i] + a_cmd * 0.1))
+            assert n_clip == ref[5] - idm_clipped + abv_clipped
+            assert v_new[i] <= max(0.0, gap / 0.1)
+            clipped += abv_clipped
+    if a_cmd == 30.0:
+        assert clipped > 0  # the clip did bind on the AbV
+
+
+def test_commanded_abv_clip_is_counted() -> None:
+    # AbV 2 m behind a stopped leader, commanded +200 m/s² from 10 m/s: 10 + 20 > 2/0.1 = 20
+    pos = np.array([100.0, 94.0])
+    v = np.array([0.0, 10.0])
+    gc = np.interp(pos, TABLE_LANE, TABLE_GRADE)
+    v_new, accel, idx = np.empty(2), np.empty(2), np.empty(2, dtype=np.intp)
+    n_changed, n_clip, n_neg = kernel_call(pos, v, gc, P, 0.1, 0, v_new, accel, idx, None, 1, 200.0)
+    assert v_new[1] == 20.0 and accel[1] == (20.0 - 10.0) / 0.1
+    assert (n_clip, n_neg) == (1, 0)
+    assert list(idx[:n_changed]) == [0, 1]
+
+
+def test_uncommanded_abv_drives_by_idm() -> None:
+    """NaN command: the AbV is a vehicle like any other (bit for bit the plain step)."""
+    rng = np.random.default_rng(3)
+    pos, v, gc = random_platoon(rng, 50, P)
+    ref = kernel_step(pos, v, gc, P, 0.1, 0)
+    n = len(pos)
+    pos_k, gc_k = pos.copy(), gc.copy()
+    v_new, accel, idx = np.empty(n), np.empty(n), np.empty(n, dtype=np.intp)
+    n_changed, n_clip, n_neg = kernel_call(
+        pos_k, v, gc_k, P, 0.1, 0, v_new, accel, idx, None, 17, np.nan
+    )
+    assert_same_step((pos_k, v_new, gc_k, accel, idx[:n_changed], n_clip, n_neg), ref)
+
+
+def test_idm_step_accel_is_the_platoons() -> None:
+    """The AbV's own IDM+ acceleration from the two-vehicle slice equals the whole platoon's
+    step bit for bit, and leaves the platoon untouched."""
+    rng = np.random.default_rng(5)
+    for n in (1, 2, 60):
+        pos, v, gc = random_platoon(rng, n, P)
+        ref = reference_step(pos, v, gc, P, 0.1, 0)
+        copies = (pos.copy(), v.copy(), gc.copy())
+        for i in range(n):
+            a = idm_step_accel(pos, v, gc, i, TABLE_LANE, TABLE_GRADE, kernel_driver(P), 0.1)
+            assert type(a) is float
+            assert_bitwise(np.float64(a), ref[3][i], f"vehicle {i}")
+        for x, c in zip((pos, v, gc), copies, strict=True):
+            assert_bitwise(x, c)
 
 
 # --------------------------------------------------------------------------------------------
