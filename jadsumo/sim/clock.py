@@ -5,9 +5,11 @@ of
 every vehicle from the current state and the session imposes it; SUMO then moves the vehicles,
 inserts new ones and removes those that reached the exit. Every step the loops are measured
 on the mirrored positions (:mod:`jadsumo.truth.loops`: counts, time occupancy and speed, with the
-entry and exit times inside the step) and every ΔT_m their period's readings, with SUMO's own
-E1 readings beside them for cross-checking, go to the recorder and the estimator; every
-``output.trajectory_period_s`` the recorder samples the trajectories.
+entry and exit times inside the step) and every ΔT_m their period's readings pass the loops'
+measurement model (noise, faults: :class:`jadsumo.truth.loops.LoopMeasurement`); what it returns
+goes to the estimator and, with the true readings and SUMO's own E1 readings beside it for
+cross-checking, to the recorder; every ``output.trajectory_period_s`` the recorder samples the
+trajectories.
 
 Time is an integer step counter k (t = k·Δt_vt), so the periodic tasks fire on exact multiples.
 
@@ -42,7 +44,7 @@ from jadsumo.sim.recorder import Recorder
 from jadsumo.sim.sumo import SumoSession
 from jadsumo.truth.drivers import driver_schedule
 from jadsumo.truth.kernel import advance_platoon, idm_step_accel, kernel_driver
-from jadsumo.truth.loops import LoopMeter
+from jadsumo.truth.loops import LoopMeasurement, LoopMeter
 from jadsumo.truth.road import grade
 
 
@@ -180,7 +182,7 @@ def simulate(
     tm = Timings()
     plat = Platoon()
     clock = time.perf_counter
-    rng_det = np.random.default_rng([scenario.seed, 1])  # detector noise stream
+    measurement = LoopMeasurement(scenario.detectors, scenario.loop_positions_m, scenario.seed)
 
     bar = tqdm(
         total=n_steps,
@@ -282,12 +284,11 @@ def simulate(
             if (k + 1) % every_traj == 0 and plat.ids:
                 rec.trajectories(t_now, plat.ids, geom.to_chainage(plat.pos), plat.v, plat.accel)
             if (k + 1) % every_det == 0:
-                n_veh, occ, spd = meter.read(scenario.detectors.period_s)
-                sumo_reading = sim.loop_interval(det_ids)
-                flow_fed, occ_fed = rec.detectors(t_now, n_veh, occ, spd, rng_det, sumo_reading)
+                reading = measurement.measure(t_now, *meter.read(scenario.detectors.period_s))
+                rec.detectors(t_now, reading, sim.loop_interval(det_ids))
                 if estimation is not None:
                     t5 = clock()
-                    estimation.period(t_now, flow_fed, occ_fed)
+                    estimation.period(t_now, reading.flow_veh_h, reading.occupancy_pct)
                     if jad is not None:
                         x = None
                         if abv_on_road:

@@ -1,5 +1,8 @@
 """The recorder: collects per-step samples in memory and turns them into tidy tables once.
 
+It only records: what the loops report (noise and faults included) comes from the measurement
+model, :class:`jadsumo.truth.loops.LoopMeasurement`, which the clock feeds to the estimator too.
+
 Tables follow the run-directory contract of DESIGN.md (edge units: veh/h, percent).
 """
 
@@ -13,6 +16,7 @@ import pandas as pd
 from jadsumo.numeric import FloatArray
 from jadsumo.scenario.schema import Scenario
 from jadsumo.sim.network import ABV_ID
+from jadsumo.truth.loops import LoopReading
 
 
 class Recorder:
@@ -33,7 +37,6 @@ class Recorder:
         # (t, flow fed, occupancy fed, speed fed, flow raw, occupancy raw, fault status,
         #  SUMO's own flow, occupancy and speed)
         self._det: list[tuple[Any, ...]] = []
-        self.nominal_m = np.array(scenario.loop_positions_m, dtype=float)
         self.depart_s: dict[str, float] = {}
         self.arrive_s: dict[str, float] = {}
         self.fuel_ml: dict[str, float] = {}  # VT-Micro over the whole trip, at arrival
@@ -58,56 +61,29 @@ class Recorder:
     def detectors(
         self,
         t: float,
-        n_veh: FloatArray,
-        occ_pct: FloatArray,
-        speed: FloatArray,
-        rng: np.random.Generator,
+        reading: LoopReading,
         sumo_reading: tuple[FloatArray, FloatArray, FloatArray] | None = None,
-    ) -> tuple[FloatArray, FloatArray]:
-        """Store one period of loop data; noise and faults (scenario ``[detectors]``) are
-        applied here.
+    ) -> None:
+        """Store one period of loop data.
 
         Args:
             t: End of the period [s].
-            n_veh: Vehicles whose front crossed each loop in the period.
-            occ_pct: Time occupancy of each loop [%].
-            speed: Space-mean speed on each loop [m/s] (NaN: no vehicle).
-            rng: The detector-noise stream.
+            reading: The loops' reading, as fed to the estimator and true
+                (:class:`jadsumo.truth.loops.LoopMeasurement`).
             sumo_reading: SUMO's own E1 readings (count, occupancy %, speed m/s), recorded
                 beside the loop data for cross-checking (NaN if not given).
-
-        Returns the flow [veh/h] and occupancy [%] as fed to the estimator.
         """
-        det = self.scenario.detectors
+        r = reading
         if sumo_reading is None:
-            sumo_reading = (np.full(n_veh.size, np.nan),) * 3
+            sumo_reading = (np.full(r.flow_veh_h.size, np.nan),) * 3
         n_sumo, occ_sumo, spd_sumo = (np.array(a, dtype=float) for a in sumo_reading)
-        flow = n_veh * 3600.0 / det.period_s
-        f_noisy = flow.copy()
-        o_noisy = occ_pct.copy()
-        if det.flow_noise_sd_veh_h > 0:
-            f_noisy = np.maximum(0.0, f_noisy + rng.normal(0.0, det.flow_noise_sd_veh_h, flow.size))
-        if det.occupancy_noise_sd_pct > 0:
-            o_noisy = np.clip(
-                o_noisy + rng.normal(0.0, det.occupancy_noise_sd_pct, occ_pct.size), 0.0, 100.0
-            )
-        spd = speed.copy()
-        status = np.full(flow.size, "ok", dtype=object)
-        if det.fault != "none" and det.fault_from_s < t <= det.fault_until_s:
-            hit = np.isin(np.round(self.nominal_m, 6), np.round(det.fault_loops_m, 6))
-            status[hit] = det.fault
-            if det.fault in ("dropout", "nan"):
-                f_noisy[hit] = o_noisy[hit] = spd[hit] = np.nan
-            elif det.fault == "stuck" and self._det:
-                last = self._det[-1]
-                f_noisy[hit], o_noisy[hit], spd[hit] = last[1][hit], last[2][hit], last[3][hit]
         self._det.append(
             (
-                t, f_noisy, o_noisy, spd, flow, occ_pct.copy(), status,
-                n_sumo * 3600.0 / det.period_s, occ_sumo, spd_sumo,
+                t, r.flow_veh_h, r.occupancy_pct, r.speed_mps, r.flow_raw_veh_h,
+                r.occupancy_raw_pct, r.fault,
+                n_sumo * 3600.0 / self.scenario.detectors.period_s, occ_sumo, spd_sumo,
             )
         )  # fmt: skip
-        return f_noisy, o_noisy
 
     # -- tables --------------------------------------------------------------------------
     def trajectory_table(self) -> pd.DataFrame:

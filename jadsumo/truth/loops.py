@@ -22,14 +22,23 @@ loops itself, every truth step, from the positions it already integrates (the mi
   under a standing queue, NaN when no vehicle touched the loop in the period.
 
 The sub-step geometry is done by :func:`accumulate_loops` (numba; a few µs per step for a
-full road); :class:`LoopMeter` holds the per-period sums.
+full road); :class:`LoopMeter` holds the per-period sums. What the estimator receives is the
+loops' true readings through the measurement model of ``[detectors]``
+(:class:`LoopMeasurement`: seeded noise and loop faults), which returns both, fed and true, as
+one :class:`LoopReading`.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
 import numpy as np
+from numpy.typing import NDArray
 
 from jadsumo.numeric import FloatArray, njit
+from jadsumo.scenario.schema import Detectors
 
 COUNT, OCCUPIED_S, COVERED_M = 0, 1, 2  # rows of the accumulator
 
@@ -131,3 +140,80 @@ def period_readings(
     if reset:
         acc[:] = 0.0
     return count, occ_pct, speed
+
+
+@dataclass(frozen=True)
+class LoopReading:
+    """One period of loop data per loop: what the estimator receives and the truth beside it.
+
+    Attributes:
+        flow_veh_h: Flow fed to the estimator [veh/h] (noise and faults applied; NaN: none).
+        occupancy_pct: Time occupancy fed to the estimator [%] (idem).
+        speed_mps: Space-mean speed [m/s] as reported (faults applied; NaN: no vehicle).
+        flow_raw_veh_h: The loops' true flow, count / ΔT_m [veh/h].
+        occupancy_raw_pct: The loops' true time occupancy [%].
+        fault: ``"ok"`` or the fault in force (``detectors.fault``), per loop.
+    """
+
+    flow_veh_h: FloatArray
+    occupancy_pct: FloatArray
+    speed_mps: FloatArray
+    flow_raw_veh_h: FloatArray
+    occupancy_raw_pct: FloatArray
+    fault: NDArray[Any]
+
+
+class LoopMeasurement:
+    """The loops' measurement model (``[detectors]``): true readings in, what the estimator
+    receives out.
+
+    * noise: flow + N(0, ``flow_noise_sd_veh_h``) clipped below at 0, then occupancy +
+      N(0, ``occupancy_noise_sd_pct``) clipped to [0, 100], each drawn only if its sd > 0, from
+      the detector-noise stream ``default_rng([seed, 1])``;
+    * faults: in the periods ending in (``fault_from_s``, ``fault_until_s``] the loops at
+      ``fault_loops_m`` (nominal chainages) return NaN flow, occupancy and speed
+      (``"dropout"``, ``"nan"``) or repeat the previous period's reported values
+      (``"stuck"``; from the second period on).
+
+    Args:
+        detectors: The scenario's ``[detectors]``.
+        nominal_m: The loops' nominal chainages [m] (``Scenario.loop_positions_m``), in order.
+        seed: The scenario's seed.
+    """
+
+    def __init__(self, detectors: Detectors, nominal_m: Sequence[float], seed: int) -> None:
+        self.det = detectors
+        self.rng = np.random.default_rng([seed, 1])  # detector noise stream
+        nominal = np.array(nominal_m, dtype=float)
+        self.faulty = np.isin(np.round(nominal, 6), np.round(detectors.fault_loops_m, 6))
+        self.last: LoopReading | None = None
+
+    def measure(
+        self, t: float, n_veh: FloatArray, occ_pct: FloatArray, speed: FloatArray
+    ) -> LoopReading:
+        """The reading of the period ending at ``t`` [s] from the loops' count, time occupancy
+        [%] and space-mean speed [m/s] (:meth:`LoopMeter.read`)."""
+        det = self.det
+        flow = n_veh * 3600.0 / det.period_s
+        f_noisy = flow.copy()
+        o_noisy = occ_pct.copy()
+        if det.flow_noise_sd_veh_h > 0:
+            noise = self.rng.normal(0.0, det.flow_noise_sd_veh_h, flow.size)
+            f_noisy = np.maximum(0.0, f_noisy + noise)
+        if det.occupancy_noise_sd_pct > 0:
+            noise = self.rng.normal(0.0, det.occupancy_noise_sd_pct, occ_pct.size)
+            o_noisy = np.clip(o_noisy + noise, 0.0, 100.0)
+        spd = speed.copy()
+        status = np.full(flow.size, "ok", dtype=object)
+        if det.fault != "none" and det.fault_from_s < t <= det.fault_until_s:
+            hit = self.faulty
+            status[hit] = det.fault
+            if det.fault in ("dropout", "nan"):
+                f_noisy[hit] = o_noisy[hit] = spd[hit] = np.nan
+            elif det.fault == "stuck" and self.last is not None:
+                last = self.last
+                f_noisy[hit] = last.flow_veh_h[hit]
+                o_noisy[hit] = last.occupancy_pct[hit]
+                spd[hit] = last.speed_mps[hit]
+        self.last = LoopReading(f_noisy, o_noisy, spd, flow, occ_pct.copy(), status)
+        return self.last

@@ -1,11 +1,13 @@
-"""Loop measurement from the mirrored positions: closed forms and a brute-force reference."""
+"""Loop measurement from the mirrored positions: closed forms and a brute-force reference; the
+measurement model (noise, faults) between the loops and the estimator."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from jadsumo.truth.loops import LoopMeter, accumulate_loops, period_readings
+from jadsumo.scenario.schema import Detectors
+from jadsumo.truth.loops import LoopMeasurement, LoopMeter, accumulate_loops, period_readings
 
 L = 4.0
 DT = 0.1
@@ -118,3 +120,89 @@ def test_random_platoon_matches_a_brute_force_reference() -> None:
     n_read, occ_pct, spd = period_readings(acc, 400 * DT)
     np.testing.assert_array_equal(n_read, count)
     assert np.all(occ_pct > 10.0) and np.all((spd >= 0) & (spd < 20.0))
+
+
+# --------------------------------------------------------------------------------------------
+# The measurement model: noise and faults
+# --------------------------------------------------------------------------------------------
+
+NOMINAL = (0.0, 500.0, 1000.0)
+COUNTS = np.array([20.0, 25.0, 30.0])
+OCC = np.array([5.0, 99.5, 0.2])
+SPEED = np.array([25.0, 1.0, np.nan])
+
+
+def test_measurement_without_noise_or_fault_is_the_truth() -> None:
+    m = LoopMeasurement(Detectors(), NOMINAL, seed=1)
+    r = m.measure(60.0, COUNTS, OCC, SPEED)
+    np.testing.assert_array_equal(r.flow_raw_veh_h, COUNTS * 3600.0 / 60.0)  # 1200, 1500, 1800
+    np.testing.assert_array_equal(r.flow_veh_h, r.flow_raw_veh_h)
+    np.testing.assert_array_equal(r.occupancy_pct, OCC)
+    np.testing.assert_array_equal(r.occupancy_raw_pct, OCC)
+    np.testing.assert_array_equal(r.speed_mps, SPEED)
+    assert list(r.fault) == ["ok"] * 3
+    # fresh arrays: the true readings are not the ones handed out
+    assert r.occupancy_pct is not OCC and r.occupancy_raw_pct is not OCC
+
+
+def test_noise_is_the_seeded_detector_stream() -> None:
+    """Flow noise first, then occupancy noise, from default_rng([seed, 1]), clipped to >= 0 and
+    to [0, 100]; two models of the same seed agree, each period draws anew."""
+    det = Detectors(flow_noise_sd_veh_h=600.0, occupancy_noise_sd_pct=5.0)
+    a, b = LoopMeasurement(det, NOMINAL, seed=7), LoopMeasurement(det, NOMINAL, seed=7)
+    rng = np.random.default_rng([7, 1])
+    for t in (60.0, 120.0):
+        r = a.measure(t, COUNTS, OCC, SPEED)
+        flow = COUNTS * 3600.0 / 60.0
+        want_f = np.maximum(0.0, flow + rng.normal(0.0, 600.0, 3))
+        want_o = np.clip(OCC + rng.normal(0.0, 5.0, 3), 0.0, 100.0)
+        np.testing.assert_array_equal(r.flow_veh_h, want_f)
+        np.testing.assert_array_equal(r.occupancy_pct, want_o)
+        np.testing.assert_array_equal(r.flow_raw_veh_h, flow)  # the truth stays
+        np.testing.assert_array_equal(r.occupancy_raw_pct, OCC)
+        np.testing.assert_array_equal(r.speed_mps, SPEED)  # speed is not noised
+        rb = b.measure(t, COUNTS, OCC, SPEED)
+        np.testing.assert_array_equal(rb.flow_veh_h, r.flow_veh_h)
+    assert not np.array_equal(r.flow_veh_h, flow)
+    # only the flow noise: the occupancy draws are not taken from the stream
+    only_flow = LoopMeasurement(Detectors(flow_noise_sd_veh_h=600.0), NOMINAL, seed=7)
+    rng = np.random.default_rng([7, 1])
+    for t in (60.0, 120.0):
+        r = only_flow.measure(t, COUNTS, OCC, SPEED)
+        want_f = np.maximum(0.0, COUNTS * 60.0 + rng.normal(0.0, 600.0, 3))
+        np.testing.assert_array_equal(r.flow_veh_h, want_f)
+        np.testing.assert_array_equal(r.occupancy_pct, OCC)
+
+
+@pytest.mark.parametrize("kind", ["dropout", "nan"])
+def test_dropout_and_nan_faults(kind: str) -> None:
+    det = Detectors(fault=kind, fault_loops_m=(500.0,), fault_from_s=60.0, fault_until_s=180.0)
+    m = LoopMeasurement(det, NOMINAL, seed=1)
+    for t, in_fault in ((60.0, False), (120.0, True), (180.0, True), (240.0, False)):
+        r = m.measure(t, COUNTS, OCC, SPEED)
+        assert list(r.fault) == (["ok", kind, "ok"] if in_fault else ["ok"] * 3)
+        for fed in (r.flow_veh_h, r.occupancy_pct, r.speed_mps):
+            assert np.isnan(fed[1]) == in_fault
+        assert r.flow_veh_h[0] == 1200.0 and r.occupancy_pct[2] == 0.2
+        np.testing.assert_array_equal(r.flow_raw_veh_h, COUNTS * 60.0)  # the truth stays
+        np.testing.assert_array_equal(r.occupancy_raw_pct, OCC)
+
+
+def test_stuck_fault_repeats_the_last_reported_values() -> None:
+    det = Detectors(fault="stuck", fault_loops_m=(0.0, 1000.0), fault_from_s=0.0,
+                    fault_until_s=180.0)  # fmt: skip
+    m = LoopMeasurement(det, NOMINAL, seed=1)
+    # the first period has nothing to repeat: its values go through, marked stuck
+    r1 = m.measure(60.0, COUNTS, OCC, SPEED)
+    assert list(r1.fault) == ["stuck", "ok", "stuck"]
+    np.testing.assert_array_equal(r1.flow_veh_h, COUNTS * 60.0)
+    later = (COUNTS + 5.0, OCC / 2.0, SPEED + 1.0)
+    for t in (120.0, 180.0):
+        r = m.measure(t, *later)
+        np.testing.assert_array_equal(r.flow_veh_h, [1200.0, 1800.0, 1800.0])
+        np.testing.assert_array_equal(r.occupancy_pct, [5.0, 49.75, 0.2])
+        np.testing.assert_array_equal(r.speed_mps, [25.0, 2.0, np.nan])
+        np.testing.assert_array_equal(r.flow_raw_veh_h, later[0] * 60.0)
+    r = m.measure(240.0, *later)  # the fault is over
+    assert list(r.fault) == ["ok"] * 3
+    np.testing.assert_array_equal(r.flow_veh_h, later[0] * 60.0)
