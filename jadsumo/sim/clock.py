@@ -28,8 +28,8 @@ v_des is rare.
 from __future__ import annotations
 
 import dataclasses
-import time
 from dataclasses import dataclass, field
+from time import perf_counter as clock
 from typing import Protocol
 
 import numpy as np
@@ -159,151 +159,201 @@ def simulate(
     """
     dt = scenario.driver.step_s
     n_steps = round(scenario.duration_s / dt)
-    every_traj = round(scenario.output.trajectory_period_s / dt)
-    every_det = round(scenario.detectors.period_s / dt)
-    every_sync = every_det  # compare the mirror with SUMO's state once per loop period
-    every_ctrl = round(scenario.jad.control_step_s / dt)
-    abv_on_road = False
-    abv_a: float | None = None  # the AbV's commanded acceleration, held over a control step
-    x_abv = 0.0
-    mode = "free"
-    changes = driver_schedule(scenario)  # [(first step, params)]; the [driver] changes
-    params = changes.pop(0)[1]
-    kdriver = kernel_driver(params)
-    road = scenario.road
-    geom = files.geometry
-    # grade as a function of lane position: both maps are linear between the shape points,
-    # so interpolating this table is exact
-    table_lane = geom.to_lane_pos(geom.shape_x)
-    table_grade = grade(geom.shape_x, road)
-    det_ids = loop_ids(scenario)
-    rec = Recorder(scenario, loop_chainages(scenario), det_ids, record_trajectories=record)
-    stats = RunStats()
-    tm = Timings()
-    plat = Platoon()
-    clock = time.perf_counter
-    measurement = LoopMeasurement(scenario.detectors, scenario.loop_positions_m, scenario.seed)
-
     bar = tqdm(
-        total=n_steps,
-        unit="step",
-        disable=not progress or None,
-        delay=2.0,
-        mininterval=0.5,
-        desc=scenario.name,
-        leave=False,
-    )
+        total=n_steps, unit="step", disable=not progress or None, delay=2.0, mininterval=0.5,
+        desc=scenario.name, leave=False,
+    )  # fmt: skip
     with SumoSession(command) as sim:
         if hooks is not None:
             hooks.on_start(sim)
-        meter = LoopMeter(sim.loop_positions(det_ids), params.length_m)
+        run = CoSimulation(
+            scenario, files, sim, record=record, sumo_drives=sumo_drives,
+            estimation=estimation, jad=jad, hooks=hooks,
+        )  # fmt: skip
         for k in range(n_steps):
-            t0 = clock()
-            if changes and k == changes[0][0]:
-                params = changes.pop(0)[1]
-                kdriver = kernel_driver(params)
-            n = len(plat.ids)
-            if n and not sumo_drives:
-                v_old = plat.v
-                v_new = np.empty(n)
-                plat.accel = np.empty(n)
-                idx = np.empty(n, dtype=np.intp)
-                abv_i, abv_cmd = -1, np.nan  # no AbV under command: everyone by IDM+
-                if jad is not None and abv_on_road:
-                    i = plat.ids.index(ABV_ID)
-                    if k % every_ctrl == 0:
-                        x_abv = float(geom.to_chainage(plat.pos[i]))
-                        a_idm = idm_step_accel(
-                            plat.pos, v_old, plat.gc, i, table_lane, table_grade, kdriver, dt
-                        )
-                        a_ctrl, mode = jad.acceleration(k * dt, x_abv, v_old[i], a_idm)
-                        abv_a = a_ctrl if mode in ("slow-in", "hold") else None
-                    if abv_a is not None:
-                        abv_i, abv_cmd = i, abv_a
-                n_changed, n_clip, n_neg = advance_platoon(
-                    plat.pos, v_old, plat.gc, table_lane, table_grade, kdriver, dt,
-                    plat.n_fresh, abv_i, abv_cmd, v_new, plat.accel, idx, plat.fuel,
-                )  # fmt: skip
-                stats.safety_clips += n_clip
-                stats.collisions += n_neg
-                stats.vehicle_steps += n
-                if jad is not None and abv_on_road and k % every_ctrl == 0:
-                    v_rec = np.nan if abv_a is None else v_new[i]
-                    jad.record(k * dt, x_abv, v_old[i], v_rec, mode)
-                if plat.n_fresh:
-                    sim.take_control(plat.ids[n - plat.n_fresh :])
-                    plat.n_fresh = 0
-                t1 = clock()
-                sim.set_speeds(plat.ids, idx[:n_changed], v_new)
-                stats.speed_commands += n_changed
-                plat.v = v_new
-                t2 = clock()
-                meter.step(plat.pos, v_new, dt)
-                t2b = clock()
-                tm.model += t1 - t0
-                tm.set_speed += t2 - t1
-                tm.loops += t2b - t2
-                t2 = t2b
-            else:
-                t2 = t0
-            sim.step()
-            t3 = clock()
-            tm.sumo_step += t3 - t2
-            t_now = (k + 1) * dt
-            arrived = sim.arrived()
-            if arrived:
-                rec.arrivals(arrived, t_now, plat.drop_front(arrived))
-                if ABV_ID in arrived:
-                    abv_on_road = False
-            departed = sim.departed()
-            if departed:
-                pos = sim.lane_positions(departed)
-                g0 = np.interp(pos, table_lane, table_grade)
-                plat.append(departed, pos, sim.speeds(departed), g0)
-                rec.departures(departed, t_now)
-                if ABV_ID in departed:
-                    abv_on_road = True
-                    if hooks is not None:
-                        hooks.on_abv(sim)
-            stats.sumo_collisions += sim.colliding_count()
-            t4 = clock()
-            tm.bookkeeping += t4 - t3
-            if plat.ids and (sumo_drives or (k + 1) % every_sync == 0):
-                # SUMO's own state: check the mirror against it and re-synchronise
-                pos_sumo = sim.lane_positions(plat.ids)
-                v_sumo = sim.speeds(plat.ids)
-                if not sumo_drives:
-                    err = float(np.max(np.abs(pos_sumo - plat.pos)))
-                    err_v = float(np.max(np.abs(v_sumo - plat.v)))
-                    stats.max_sync_error_m = max(stats.max_sync_error_m, err)
-                    stats.max_sync_error_mps = max(stats.max_sync_error_mps, err_v)
-                plat.pos = pos_sumo
-                plat.v = v_sumo
-                if sumo_drives:  # SUMO moved them: measure the loops on its step
-                    meter.step(plat.pos, plat.v, dt)
-            if (k + 1) % every_traj == 0 and plat.ids:
-                rec.trajectories(t_now, plat.ids, geom.to_chainage(plat.pos), plat.v, plat.accel)
-            if (k + 1) % every_det == 0:
-                reading = measurement.measure(t_now, *meter.read(scenario.detectors.period_s))
-                rec.detectors(t_now, reading, sim.loop_interval(det_ids))
-                if estimation is not None:
-                    t5 = clock()
-                    estimation.period(t_now, reading.flow_veh_h, reading.occupancy_pct)
-                    if jad is not None:
-                        x = None
-                        if abv_on_road:
-                            x = float(geom.to_chainage(plat.pos[plat.ids.index(ABV_ID)]))
-                        jad.on_period(t_now, x)
-                    tm.estimation += clock() - t5
-                if hooks is not None:
-                    hooks.on_period(sim, t_now, estimation, jad)
-            tm.sample += clock() - t4
-            if hooks is not None:
-                hooks.on_step(sim, t_now)
+            run.step(k)
             if (k + 1) % 100 == 0:
                 bar.update(100)
-        rec.pending = sim.pending_count()
+        run.rec.pending = sim.pending_count()
         if hooks is not None:
             hooks.on_end(sim, n_steps * dt)
     bar.close()
-    return rec, stats, tm
+    return run.rec, run.stats, run.tm
+
+
+class CoSimulation:
+    """The state of one run inside its SUMO session, with one method per task of a step.
+
+    :meth:`step` is the step k -> k+1 (t = k·Δt_vt); the periodic tasks fire on exact
+    multiples of k. Build it after ``hooks.on_start``; :func:`simulate` drives it.
+    """
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        files: NetworkFiles,
+        sim: SumoSession,
+        *,
+        record: bool,
+        sumo_drives: bool,
+        estimation: PeriodicEstimation | None,
+        jad: JADController | None,
+        hooks: SimHooks | None,
+    ) -> None:
+        self.scenario, self.sim, self.sumo_drives = scenario, sim, sumo_drives
+        self.estimation, self.jad, self.hooks = estimation, jad, hooks
+        self.dt = dt = scenario.driver.step_s
+        self.every_traj = round(scenario.output.trajectory_period_s / dt)
+        self.every_det = round(scenario.detectors.period_s / dt)
+        self.every_sync = self.every_det  # compare the mirror with SUMO's once per loop period
+        self.every_ctrl = round(scenario.jad.control_step_s / dt)
+        self.changes = driver_schedule(scenario)  # [(first step, params)]; the [driver] changes
+        self.kdriver = kernel_driver(self.changes.pop(0)[1])
+        self.geom = geom = files.geometry
+        # grade as a function of lane position: both maps are linear between the shape points,
+        # so interpolating this table is exact
+        self.table_lane = geom.to_lane_pos(geom.shape_x)
+        self.table_grade = grade(geom.shape_x, scenario.road)
+        self.det_ids = loop_ids(scenario)
+        s = scenario
+        self.rec = Recorder(s, loop_chainages(s), self.det_ids, record_trajectories=record)
+        self.measurement = LoopMeasurement(s.detectors, s.loop_positions_m, s.seed)
+        self.meter = LoopMeter(sim.loop_positions(self.det_ids), scenario.driver.length_m)
+        self.stats, self.tm, self.plat = RunStats(), Timings(), Platoon()
+        self.abv_on_road = False
+        # the AbV's commanded acceleration (held over a control step), and its chainage and
+        # mode at the last control step
+        self.abv_a: float | None = None
+        self.x_abv = 0.0
+        self.mode = "free"
+
+    def step(self, k: int) -> None:
+        """The step from t = k·Δt_vt to (k + 1)·Δt_vt and the tasks due at its end."""
+        t0 = clock()
+        if self.changes and k == self.changes[0][0]:
+            self.kdriver = kernel_driver(self.changes.pop(0)[1])
+        t2 = self.truth_step(k, t0) if self.plat.ids and not self.sumo_drives else t0
+        self.sim.step()
+        t3 = clock()
+        self.tm.sumo_step += t3 - t2
+        t_now = (k + 1) * self.dt
+        self.arrivals_and_departures(t_now)
+        t4 = clock()
+        self.tm.bookkeeping += t4 - t3
+        plat = self.plat
+        if plat.ids and (self.sumo_drives or (k + 1) % self.every_sync == 0):
+            self.synchronise()
+        if (k + 1) % self.every_traj == 0 and plat.ids:
+            chainage = self.geom.to_chainage(plat.pos)
+            self.rec.trajectories(t_now, plat.ids, chainage, plat.v, plat.accel)
+        if (k + 1) % self.every_det == 0:
+            self.loop_period(t_now)
+        self.tm.sample += clock() - t4
+        if self.hooks is not None:
+            self.hooks.on_step(self.sim, t_now)
+
+    def truth_step(self, k: int, t0: float) -> float:
+        """The truth model moves the platoon (the AbV by its command, if it has one), the speeds
+        go to SUMO, the loops measure the move; returns the wall time at the end."""
+        plat, dt = self.plat, self.dt
+        n = len(plat.ids)
+        v_old = plat.v
+        v_new = np.empty(n)
+        plat.accel = np.empty(n)
+        idx = np.empty(n, dtype=np.intp)
+        abv_i, abv_cmd = self.abv_command(k, v_old)
+        n_changed, n_clip, n_neg = advance_platoon(
+            plat.pos, v_old, plat.gc, self.table_lane, self.table_grade, self.kdriver, dt,
+            plat.n_fresh, abv_i, abv_cmd, v_new, plat.accel, idx, plat.fuel,
+        )  # fmt: skip
+        self.stats.safety_clips += n_clip
+        self.stats.collisions += n_neg
+        self.stats.vehicle_steps += n
+        if self.jad is not None and abv_i >= 0 and k % self.every_ctrl == 0:
+            v_rec = np.nan if self.abv_a is None else v_new[abv_i]
+            self.jad.record(k * dt, self.x_abv, v_old[abv_i], v_rec, self.mode)
+        if plat.n_fresh:
+            self.sim.take_control(plat.ids[n - plat.n_fresh :])
+            plat.n_fresh = 0
+        t1 = clock()
+        self.sim.set_speeds(plat.ids, idx[:n_changed], v_new)
+        self.stats.speed_commands += n_changed
+        plat.v = v_new
+        t2 = clock()
+        self.meter.step(plat.pos, v_new, dt)
+        t2b = clock()
+        self.tm.model += t1 - t0
+        self.tm.set_speed += t2 - t1
+        self.tm.loops += t2b - t2
+        return t2b
+
+    def abv_command(self, k: int, v: FloatArray) -> tuple[int, float]:
+        """The AbV's index (-1: no controlled AbV on the road) and its commanded acceleration
+        for step k (NaN: it drives by IDM+). Every control step the controller decides, from
+        the AbV's own IDM+ acceleration of this step; the command holds until the next."""
+        if self.jad is None or not self.abv_on_road:
+            return -1, np.nan
+        plat = self.plat
+        i = plat.ids.index(ABV_ID)
+        if k % self.every_ctrl == 0:
+            self.x_abv = float(self.geom.to_chainage(plat.pos[i]))
+            a_idm = idm_step_accel(
+                plat.pos, v, plat.gc, i, self.table_lane, self.table_grade, self.kdriver, self.dt
+            )
+            a_ctrl, self.mode = self.jad.acceleration(k * self.dt, self.x_abv, v[i], a_idm)
+            self.abv_a = a_ctrl if self.mode in ("slow-in", "hold") else None
+        return i, (np.nan if self.abv_a is None else self.abv_a)
+
+    def arrivals_and_departures(self, t_now: float) -> None:
+        """After SUMO's step: arrived vehicles leave the mirror, inserted ones join it."""
+        sim, plat = self.sim, self.plat
+        arrived = sim.arrived()
+        if arrived:
+            self.rec.arrivals(arrived, t_now, plat.drop_front(arrived))
+            if ABV_ID in arrived:
+                self.abv_on_road = False
+        departed = sim.departed()
+        if departed:
+            pos = sim.lane_positions(departed)
+            g0 = np.interp(pos, self.table_lane, self.table_grade)
+            plat.append(departed, pos, sim.speeds(departed), g0)
+            self.rec.departures(departed, t_now)
+            if ABV_ID in departed:
+                self.abv_on_road = True
+                if self.hooks is not None:
+                    self.hooks.on_abv(self.sim)
+        self.stats.sumo_collisions += sim.colliding_count()
+
+    def synchronise(self) -> None:
+        """SUMO's own state: check the mirror against it and re-synchronise."""
+        plat, stats = self.plat, self.stats
+        pos_sumo = self.sim.lane_positions(plat.ids)
+        v_sumo = self.sim.speeds(plat.ids)
+        if not self.sumo_drives:
+            err = float(np.max(np.abs(pos_sumo - plat.pos)))
+            err_v = float(np.max(np.abs(v_sumo - plat.v)))
+            stats.max_sync_error_m = max(stats.max_sync_error_m, err)
+            stats.max_sync_error_mps = max(stats.max_sync_error_mps, err_v)
+        plat.pos = pos_sumo
+        plat.v = v_sumo
+        if self.sumo_drives:  # SUMO moved them: measure the loops on its step
+            self.meter.step(plat.pos, plat.v, self.dt)
+
+    def loop_period(self, t_now: float) -> None:
+        """End of a loop period: the loops' reading through the measurement model to the
+        recorder (with SUMO's own E1 readings) and the estimator, then the controller."""
+        reading = self.measurement.measure(
+            t_now, *self.meter.read(self.scenario.detectors.period_s)
+        )
+        self.rec.detectors(t_now, reading, self.sim.loop_interval(self.det_ids))
+        if self.estimation is not None:
+            t5 = clock()
+            self.estimation.period(t_now, reading.flow_veh_h, reading.occupancy_pct)
+            if self.jad is not None:
+                x = None
+                if self.abv_on_road:
+                    x = float(self.geom.to_chainage(self.plat.pos[self.plat.ids.index(ABV_ID)]))
+                self.jad.on_period(t_now, x)
+            self.tm.estimation += clock() - t5
+        if self.hooks is not None:
+            self.hooks.on_period(self.sim, t_now, self.estimation, self.jad)

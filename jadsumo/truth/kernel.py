@@ -71,18 +71,12 @@ class KernelDriver(NamedTuple):
 
 def kernel_driver(driver: Driver) -> KernelDriver:
     """The kernel's parameters from the scenario's ``[driver]`` (or a mid-run replacement)."""
+    d = driver
     return KernelDriver(
-        length=float(driver.length_m),
-        v_des=float(driver.v_des_mps),
-        alpha=float(driver.alpha_mps2),
-        beta=float(driver.beta_mps2),
-        delta=float(driver.delta),
-        s0=float(driver.s0_m),
-        T=float(driver.T_s),
-        theta=float(driver.theta_mps2),
-        lam=float(driver.lambda_per_s),
-        model_is_idm=driver.model == "idm",
-    )
+        length=float(d.length_m), v_des=float(d.v_des_mps), alpha=float(d.alpha_mps2),
+        beta=float(d.beta_mps2), delta=float(d.delta), s0=float(d.s0_m), T=float(d.T_s),
+        theta=float(d.theta_mps2), lam=float(d.lambda_per_s), model_is_idm=d.model == "idm",
+    )  # fmt: skip
 
 
 @njit
@@ -216,14 +210,8 @@ def advance_platoon(
         raise ValueError("dt must be > 0")
     if table_lane.shape[0] == 0 or table_lane.shape[0] != table_grade.shape[0]:
         raise ValueError("table_lane and table_grade must be non-empty and of equal length")
-    if (
-        v.shape[0] < n
-        or gc.shape[0] < n
-        or v_new_out.shape[0] < n
-        or accel_out.shape[0] < n
-        or changed_idx_out.shape[0] < n
-        or fuel_ml.shape[0] < n
-    ):
+    outs = (v_new_out.shape[0], accel_out.shape[0], changed_idx_out.shape[0], fuel_ml.shape[0])
+    if min(v.shape[0], gc.shape[0], *outs) < n:
         raise ValueError("v, gc, fuel_ml and the output arrays must be at least as long as pos")
 
     length, T, s0, delta, model_is_idm = (
@@ -359,10 +347,8 @@ def idm_step_accel(
     dt: float,
 ) -> float:
     """The acceleration [m/s²] vehicle ``i`` would realise this step by IDM+ (eqs. 2-6, safety
-    clip included): :func:`advance_platoon` on copies of the two-vehicle slice [leader, i]
-    (``i`` alone at the front), nothing of the platoon changed. Bit for bit what the whole
-    platoon's step gives vehicle ``i``: its step reads only its own state and its leader's.
-    The JAD controller needs this value for the AbV before it decides the AbV's command."""
+    clip included; what the JAD controller needs of the AbV before it decides): the kernel on
+    copies of the slice [leader, i], bit for bit the whole platoon's step for ``i``."""
     lo = max(i - 1, 0)
     m = i + 1 - lo
     accel = np.empty(m)
