@@ -40,25 +40,17 @@ __all__ = [
 
 @dataclass(frozen=True)
 class Road:
-    """The corridor geometry: a single-lane freeway section with a sag (paper eq. 1, §IV-A).
+    """The corridor: a single-lane freeway section with a sag (paper eq. 1, §IV-A).
 
-    Positions are horizontal chainage [m] from the entrance; the truth model's gradient
-    G(p) and elevation z(p) are :func:`jadsumo.truth.road.grade` and
-    :func:`jadsumo.truth.road.elevation`.
-
-    Attributes:
-        length_m: Horizontal length from the entrance (p_en = 0) to the exit p_ex [m].
-        sag_begin_m: Start of the sag p_sb [m]; the grade is ``grade_down`` up to here.
-        sag_end_m: End of the sag p_se [m]; the grade is ``grade_up`` beyond here.
-        grade_down: Downhill gradient G_d (fraction, e.g. -0.005 = -0.5 %).
-        grade_up: Uphill gradient G_u (fraction, e.g. 0.03 = +3 %).
+    Positions are horizontal chainage [m] from the entrance (p_en = 0); the truth model's
+    gradient G(p) and elevation z(p) are :mod:`jadsumo.truth.road`'s ``grade`` and ``elevation``.
     """
 
-    length_m: float = 10000.0
-    sag_begin_m: float = 8600.0
-    sag_end_m: float = 8900.0
-    grade_down: float = -0.005
-    grade_up: float = 0.03
+    length_m: float = 10000.0  # to the exit p_ex [m]
+    sag_begin_m: float = 8600.0  # p_sb [m]: the grade is grade_down up to here
+    sag_end_m: float = 8900.0  # p_se [m]: the grade is grade_up beyond here
+    grade_down: float = -0.005  # G_d (fraction: -0.005 = -0.5 %)
+    grade_up: float = 0.03  # G_u (fraction: 0.03 = +3 %)
 
     @property
     def sag_curvature_per_m(self) -> float:
@@ -80,36 +72,21 @@ class Driver:
     """Truth car-following: IDM+ with gradient and gradient compensation (paper eqs. 2-6).
 
     The truth model (:mod:`jadsumo.truth.idm`, :mod:`jadsumo.truth.kernel`) takes this section
-    as it is (SI units; defaults: IDM+ authors, paper); the parameters in force after a
-    mid-run change are ``dataclasses.replace(driver, T_s=..., v_des_mps=...)``
-    (:func:`jadsumo.truth.drivers.driver_schedule`).
-
-    Attributes:
-        v_des_mps: Desired speed v_des [m/s].
-        alpha_mps2: Maximum acceleration α [m/s²].
-        beta_mps2: Comfortable deceleration β [m/s²].
-        delta: Free-road acceleration exponent δ [-].
-        s0_m: Standstill (jam) gap s_0 [m].
-        T_s: Desired time headway T [s].
-        length_m: Vehicle length [m] (used by callers to turn positions into gaps).
-        theta_mps2: Gradient sensitivity θ [m/s²] (proposed default: gravity).
-        lambda_per_s: Maximum gradient-compensation rate λ [1/s].
-        step_s: Truth time step Δt_vt [s]; the co-simulation's clock.
-        model: ``"idm+"`` (paper eq. 3, min form) or ``"idm"`` (Treiber 2000, sum form).
-        change_at_s, T_after_s, v_des_after_mps: Mid-run changes (see below).
+    as it is (SI; defaults: IDM+ authors, paper); after a mid-run change it takes
+    ``dataclasses.replace(driver, T_s=..., v_des_mps=...)`` (:mod:`jadsumo.truth.drivers`).
     """
 
-    v_des_mps: float = 27.0
-    alpha_mps2: float = 1.25
-    beta_mps2: float = 2.09
-    delta: float = 4.0
-    s0_m: float = 3.0
-    T_s: float = 1.2
-    length_m: float = 4.0
-    theta_mps2: float = 9.81
-    lambda_per_s: float = 2e-4
-    step_s: float = 0.1
-    model: Literal["idm+", "idm"] = "idm+"
+    v_des_mps: float = 27.0  # desired speed v_des [m/s]
+    alpha_mps2: float = 1.25  # maximum acceleration α [m/s²]
+    beta_mps2: float = 2.09  # comfortable deceleration β [m/s²]
+    delta: float = 4.0  # free-road acceleration exponent δ [-]
+    s0_m: float = 3.0  # standstill (jam) gap s_0 [m]
+    T_s: float = 1.2  # desired time headway T [s]
+    length_m: float = 4.0  # vehicle length [m] (turns positions into gaps)
+    theta_mps2: float = 9.81  # gradient sensitivity θ [m/s²] (proposed default: gravity)
+    lambda_per_s: float = 2e-4  # maximum gradient-compensation rate λ [1/s]
+    step_s: float = 0.1  # the truth step Δt_vt [s]: the co-simulation's clock
+    model: Literal["idm+", "idm"] = "idm+"  # eq. 3 (min form) or IDM (Treiber 2000, sum form)
     # traffic characteristics that change mid-run (e.g. rain): from each time change_at_s[i]
     # on, every driver (the AbV too, whenever it drives by IDM+) uses the desired time headway
     # T_after_s[i] and the desired speed v_des_after_mps[i]; the other parameters stay. The
