@@ -40,13 +40,22 @@ __all__ = [
 
 @dataclass(frozen=True)
 class Road:
-    """The corridor geometry (paper eq. 1). Positions are horizontal chainage [m]."""
+    """The corridor: a single-lane freeway section with a sag (paper eq. 1, §IV-A).
 
-    length_m: float = 10000.0
-    sag_begin_m: float = 8600.0
-    sag_end_m: float = 8900.0
-    grade_down: float = -0.005
-    grade_up: float = 0.03
+    Positions are horizontal chainage [m] from the entrance (p_en = 0); the truth model's
+    gradient G(p) and elevation z(p) are :mod:`jadsumo.truth.road`'s ``grade`` and ``elevation``.
+    """
+
+    length_m: float = 10000.0  # to the exit p_ex [m]
+    sag_begin_m: float = 8600.0  # p_sb [m]: the grade is grade_down up to here
+    sag_end_m: float = 8900.0  # p_se [m]: the grade is grade_up beyond here
+    grade_down: float = -0.005  # G_d (fraction: -0.005 = -0.5 %)
+    grade_up: float = 0.03  # G_u (fraction: 0.03 = +3 %)
+
+    @property
+    def sag_curvature_per_m(self) -> float:
+        """Rate of change of the gradient inside the sag, (G_u - G_d)/(p_se - p_sb) [1/m]."""
+        return (self.grade_up - self.grade_down) / (self.sag_end_m - self.sag_begin_m)
 
 
 @dataclass(frozen=True)
@@ -60,19 +69,24 @@ class Demand:
 
 @dataclass(frozen=True)
 class Driver:
-    """Truth car-following: IDM+ with gradient and gradient compensation (paper eqs. 2-6)."""
+    """Truth car-following: IDM+ with gradient and gradient compensation (paper eqs. 2-6).
 
-    v_des_mps: float = 27.0
-    alpha_mps2: float = 1.25
-    beta_mps2: float = 2.09
-    delta: float = 4.0
-    s0_m: float = 3.0
-    T_s: float = 1.2
-    length_m: float = 4.0
-    theta_mps2: float = 9.81
-    lambda_per_s: float = 2e-4
-    step_s: float = 0.1
-    model: Literal["idm+", "idm"] = "idm+"
+    The truth model (:mod:`jadsumo.truth.idm`, :mod:`jadsumo.truth.kernel`) takes this section
+    as it is (SI; defaults: IDM+ authors, paper); after a mid-run change it takes
+    ``dataclasses.replace(driver, T_s=..., v_des_mps=...)`` (:mod:`jadsumo.truth.drivers`).
+    """
+
+    v_des_mps: float = 27.0  # desired speed v_des [m/s]
+    alpha_mps2: float = 1.25  # maximum acceleration α [m/s²]
+    beta_mps2: float = 2.09  # comfortable deceleration β [m/s²]
+    delta: float = 4.0  # free-road acceleration exponent δ [-]
+    s0_m: float = 3.0  # standstill (jam) gap s_0 [m]
+    T_s: float = 1.2  # desired time headway T [s]
+    length_m: float = 4.0  # vehicle length [m] (turns positions into gaps)
+    theta_mps2: float = 9.81  # gradient sensitivity θ [m/s²] (proposed default: gravity)
+    lambda_per_s: float = 2e-4  # maximum gradient-compensation rate λ [1/s]
+    step_s: float = 0.1  # the truth step Δt_vt [s]: the co-simulation's clock
+    model: Literal["idm+", "idm"] = "idm+"  # eq. 3 (min form) or IDM (Treiber 2000, sum form)
     # traffic characteristics that change mid-run (e.g. rain): from each time change_at_s[i]
     # on, every driver (the AbV too, whenever it drives by IDM+) uses the desired time headway
     # T_after_s[i] and the desired speed v_des_after_mps[i]; the other parameters stay. The

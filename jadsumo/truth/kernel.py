@@ -5,7 +5,10 @@
 at each vehicle (``np.interp`` on the lane-position table), :func:`jadsumo.truth.idm.step_speeds`
 (paper eqs. 2-6 with the safety clip), the collision count, the list of speeds to send to
 SUMO, the Euler position update, and each vehicle's VT-Micro fuel for the step
-(:func:`jadsumo.truth.fuel.vt_micro_rate_scalar`, accumulated into ``fuel_ml``).
+(:func:`jadsumo.truth.fuel.vt_micro_rate_scalar`, accumulated into ``fuel_ml``). One vehicle,
+the AbV, may instead follow a commanded acceleration (the JAD controller's, paper eq. 17)
+under the same safety clip; :func:`idm_step_accel` gives the controller the AbV's own IDM+
+acceleration of the step, from the same kernel.
 
 Bit-for-bit equality with the numpy path. The kernel repeats the floating-point operations of
 :func:`jadsumo.truth.idm.step_speeds` and its private helpers in the same order on the same
@@ -38,13 +41,42 @@ cache) so that the kernel is recompiled with the new fuel model.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 from numpy.typing import NDArray
 
 from jadsumo.numeric import njit
+from jadsumo.scenario.schema import Driver
 from jadsumo.truth.fuel import vt_micro_rate_scalar
 
-__all__ = ["advance_platoon"]
+__all__ = ["KernelDriver", "advance_platoon", "idm_step_accel", "kernel_driver"]
+
+
+class KernelDriver(NamedTuple):
+    """The driver parameters :func:`advance_platoon` reads, as one numba-friendly argument
+    (a named tuple of plain floats; build it with :func:`kernel_driver`)."""
+
+    length: float  # vehicle length [m]
+    v_des: float  # desired speed v_des [m/s]
+    alpha: float  # maximum acceleration α [m/s²]
+    beta: float  # comfortable deceleration β [m/s²]
+    delta: float  # free-road exponent δ [-]
+    s0: float  # standstill gap s0 [m]
+    T: float  # desired time headway T [s]
+    theta: float  # gradient sensitivity θ [m/s²]
+    lam: float  # gradient-compensation rate λ [1/s]
+    model_is_idm: bool  # True: IDM (sum form); False: IDM+ (min form)
+
+
+def kernel_driver(driver: Driver) -> KernelDriver:
+    """The kernel's parameters from the scenario's ``[driver]`` (or a mid-run replacement)."""
+    d = driver
+    return KernelDriver(
+        length=float(d.length_m), v_des=float(d.v_des_mps), alpha=float(d.alpha_mps2),
+        beta=float(d.beta_mps2), delta=float(d.delta), s0=float(d.s0_m), T=float(d.T_s),
+        theta=float(d.theta_mps2), lam=float(d.lambda_per_s), model_is_idm=d.model == "idm",
+    )  # fmt: skip
 
 
 @njit
@@ -78,24 +110,29 @@ def _np_fmax(a: float, b: float) -> float:
 
 
 @njit
+def _py_min(a: float, b: float) -> float:
+    """Python's ``min(a, b)``: ``b`` only if ``b < a`` (so NaN in ``b`` is never chosen)."""
+    return b if b < a else a
+
+
+@njit
+def _py_max(a: float, b: float) -> float:
+    """Python's ``max(a, b)``: ``b`` only if ``b > a`` (so NaN in ``b`` is never chosen)."""
+    return b if b > a else a
+
+
+@njit
 def advance_platoon(
     pos: NDArray[np.float64],
     v: NDArray[np.float64],
     gc: NDArray[np.float64],
     table_lane: NDArray[np.float64],
     table_grade: NDArray[np.float64],
-    length: float,
-    v_des: float,
-    alpha: float,
-    beta: float,
-    delta: float,
-    s0: float,
-    T: float,
-    theta: float,
-    lam: float,
-    model_is_idm: bool,
+    driver: KernelDriver,
     dt: float,
     n_fresh: int,
+    abv_index: int,
+    abv_accel: float,
     v_new_out: NDArray[np.float64],
     accel_out: NDArray[np.float64],
     changed_idx_out: NDArray[np.intp],
@@ -109,11 +146,23 @@ def advance_platoon(
         g = np.interp(pos, table_lane, table_grade)
         v_new, gc, accel, n_clipped = truth.step_speeds(v, gap, v_leader, g, gc, params, dt)
         n_negative_gaps = count(gap[1:] < 0)
-        changed = flatnonzero((v_new != v) | (index >= n - n_fresh))
+        if abv_accel == abv_accel:  # a commanded AbV, a = abv_index, instead of its IDM+ step
+            v_new[a] = min(max(0.0, v[a] + abv_accel * dt), max(0.0, gap[a] / dt))
+            accel[a] = (v_new[a] - v[a]) / dt  # (and n_clipped counts its own clip)
+        changed = flatnonzero((v_new != v) | (index >= n - n_fresh) | (commanded AbV))
         pos += v_new * dt
         fuel_ml += fuel.vt_micro_rate(v, accel) * dt * 1000
 
-    (see the module docstring for δ not in {1, 2, 4}).
+    with ``driver = kernel_driver(params)`` (see the module docstring for δ not in {1, 2, 4}).
+
+    Why one fused function of ~150 lines: it is the co-simulation's hot loop (every vehicle,
+    every Δt_vt). Split into helpers, numba does not inline a call that takes arrays (~25 ns
+    each for refcounting), and split into passes (gaps, grades, IDM+, move) it would re-read
+    the arrays and lose the interpolation segment hint carried from vehicle to vehicle. The
+    positions are advanced in place, so the leader's position and speed before the step are
+    carried in scalars through the same pass. And the bit-for-bit contract with
+    :func:`jadsumo.truth.idm.step_speeds` is easiest to check with its operations in one
+    place, in its order. The fuel has a loop of its own (see the comment there).
 
     Args:
         pos: Lane positions of the vehicle fronts [m]; advanced in place by ``v_new * dt``.
@@ -121,20 +170,19 @@ def advance_platoon(
         gc: Compensated gradients G_c(t - dt) [-]; overwritten with G_c(t) (eq. 6).
         table_lane: Lane positions of the grade table [m], sorted ascending, non-empty.
         table_grade: Grade at each ``table_lane`` node [-] (same length).
-        length: Vehicle length [m] (gap = leader's front - length - own front).
-        v_des: Desired speed [m/s].
-        alpha: Maximum acceleration α [m/s²].
-        beta: Comfortable deceleration β [m/s²].
-        delta: Free-road exponent δ [-].
-        s0: Standstill gap s0 [m].
-        T: Desired time headway [s].
-        theta: Gradient sensitivity θ [m/s²].
-        lam: Gradient-compensation rate λ [1/s].
-        model_is_idm: ``True`` for IDM (sum form), ``False`` for IDM+ (min form).
+        driver: The driver parameters (:func:`kernel_driver`); gap = leader's front -
+            ``driver.length`` - own front.
         dt: Time step [s], > 0.
         n_fresh: The last ``n_fresh`` vehicles are listed in ``changed_idx_out`` whatever
             their speed (new vehicles whose speed SUMO must be told once); clamped to
             ``[0, n]``.
+        abv_index: Index of the AbV in the platoon, or -1 (none).
+        abv_accel: The AbV's commanded acceleration [m/s²] for this step, or NaN: the AbV
+            drives by IDM+ like everyone else. A commanded AbV moves at
+            ``min(max(0, v + a dt), max(0, gap/dt))`` (Python's ``min``/``max``, the gap
+            divided by dt: the clock's operations before this law moved into the kernel),
+            its acceleration is ``(v_new - v)/dt``, it is always listed in
+            ``changed_idx_out``, and its G_c, position and fuel are updated as everyone's.
         v_new_out: Output, speeds v(t + dt) [m/s]; length >= n; may alias ``v``.
         accel_out: Output, realised accelerations (v_new - v)/dt [m/s²]; length >= n.
         changed_idx_out: Output, int64, length >= n; ``[:n_changed]`` receives the indices
@@ -149,8 +197,9 @@ def advance_platoon(
 
     Returns:
         ``(n_changed, n_clipped, n_negative_gaps)``: entries written to ``changed_idx_out``,
-        vehicles whose speed the safety clip reduced, and followers whose gap before the move
-        was negative (overlap).
+        vehicles whose speed the safety clip reduced (a commanded AbV's: below
+        ``max(0, v + a dt)``), and followers whose gap before the move was negative
+        (overlap).
 
     Raises:
         ValueError: If ``dt <= 0``, the table is empty or its two arrays differ in length, or
@@ -161,23 +210,20 @@ def advance_platoon(
         raise ValueError("dt must be > 0")
     if table_lane.shape[0] == 0 or table_lane.shape[0] != table_grade.shape[0]:
         raise ValueError("table_lane and table_grade must be non-empty and of equal length")
-    if (
-        v.shape[0] < n
-        or gc.shape[0] < n
-        or v_new_out.shape[0] < n
-        or accel_out.shape[0] < n
-        or changed_idx_out.shape[0] < n
-        or fuel_ml.shape[0] < n
-    ):
+    outs = (v_new_out.shape[0], accel_out.shape[0], changed_idx_out.shape[0], fuel_ml.shape[0])
+    if min(v.shape[0], gc.shape[0], *outs) < n:
         raise ValueError("v, gc, fuel_ml and the output arrays must be at least as long as pos")
 
+    length, T, s0, delta, model_is_idm = (
+        driver.length, driver.T, driver.s0, driver.delta, driver.model_is_idm
+    )  # fmt: skip
     # scalar factors, formed exactly as truth.step_speeds and its helpers form them
     inv_dt = 1.0 / dt
-    inv_v_des = 1.0 / v_des
-    dv_factor = 0.5 / np.sqrt(alpha * beta)
-    alpha_dt = alpha * dt
-    theta_dt = theta * dt
-    lam_dt = lam * dt
+    inv_v_des = 1.0 / driver.v_des
+    dv_factor = 0.5 / np.sqrt(driver.alpha * driver.beta)
+    alpha_dt = driver.alpha * dt
+    theta_dt = driver.theta * dt
+    lam_dt = driver.lam * dt
     first_forced = n - min(max(n_fresh, 0), n)
     last = table_lane.shape[0] - 1
     v_start = np.empty(n)  # v(t) [m/s], kept for the fuel loop (v_new_out may alias v)
@@ -258,16 +304,24 @@ def advance_platoon(
         dg *= theta_dt
         v_raw = m - dg
         v_raw += v_i
-        # non-negativity and safety clip
-        v_next = _np_maximum(_np_minimum(v_raw, gap * inv_dt), 0.0)
+        if i == abv_index and abv_accel == abv_accel:
+            # the AbV's commanded acceleration, under the same safety clip
+            v_raw = _py_max(0.0, v_i + abv_accel * dt)
+            v_next = _py_min(v_raw, _py_max(0.0, gap / dt))
+            a_i = (v_next - v_i) / dt
+            forced = True
+        else:
+            # non-negativity and safety clip
+            v_next = _np_maximum(_np_minimum(v_raw, gap * inv_dt), 0.0)
+            a_i = (v_next - v_i) * inv_dt
+            forced = i >= first_forced
         if v_next < v_raw:
             n_clipped += 1
 
-        a_i = (v_next - v_i) * inv_dt
         accel_out[i] = a_i
         v_start[i] = v_i
         gc[i] = gc_next
-        if v_next != v_i or i >= first_forced:
+        if v_next != v_i or forced:
             changed_idx_out[n_changed] = i
             n_changed += 1
         v_new_out[i] = v_next
@@ -280,3 +334,26 @@ def advance_platoon(
     for i in range(n):
         fuel_ml[i] += vt_micro_rate_scalar(v_start[i], accel_out[i]) * dt * 1000.0
     return n_changed, n_clipped, n_negative
+
+
+def idm_step_accel(
+    pos: NDArray[np.float64],
+    v: NDArray[np.float64],
+    gc: NDArray[np.float64],
+    i: int,
+    table_lane: NDArray[np.float64],
+    table_grade: NDArray[np.float64],
+    driver: KernelDriver,
+    dt: float,
+) -> float:
+    """The acceleration [m/s²] vehicle ``i`` would realise this step by IDM+ (eqs. 2-6, safety
+    clip included; what the JAD controller needs of the AbV before it decides): the kernel on
+    copies of the slice [leader, i], bit for bit the whole platoon's step for ``i``."""
+    lo = max(i - 1, 0)
+    m = i + 1 - lo
+    accel = np.empty(m)
+    advance_platoon(
+        pos[lo : i + 1].copy(), v[lo : i + 1], gc[lo : i + 1].copy(), table_lane, table_grade,
+        driver, dt, 0, -1, np.nan, np.empty(m), accel, np.empty(m, dtype=np.intp), np.zeros(m),
+    )  # fmt: skip
+    return float(accel[-1])

@@ -27,10 +27,9 @@ from jadsumo.experiments.robustness import (
     twin_of,
 )
 from jadsumo.scenario.loading import load_scenario
-from jadsumo.scenario.schema import Scenario
-from jadsumo.truth.drivers import driver_params, driver_schedule
-from jadsumo.truth.idm import DriverParams
-from jadsumo.truth.kernel import advance_platoon
+from jadsumo.scenario.schema import Driver, Scenario
+from jadsumo.truth.drivers import driver_schedule
+from jadsumo.truth.kernel import advance_platoon, kernel_driver
 
 FloatArray = np.ndarray[Any, np.dtype[np.float64]]
 DT = 0.1
@@ -47,7 +46,7 @@ RAINY = ["driver.change_at_s=[300.0]", "driver.T_after_s=[1.4]", "driver.v_des_a
 
 
 def _platoon(
-    schedule: list[tuple[int, DriverParams]],
+    schedule: list[tuple[int, Driver]],
     pos: FloatArray,
     v: FloatArray,
     n_steps: int,
@@ -69,9 +68,8 @@ def _platoon(
         p_lead = pos[0]
         v_new = np.empty(n)
         advance_platoon(
-            pos, v, gc, FLAT_LANE, FLAT_GRADE, p.length_m, p.v_des_mps, p.alpha_mps2,
-            p.beta_mps2, p.delta, p.s0_m, p.T_s, p.theta_mps2, p.lambda_per_s,
-            p.model == "idm", DT, 0, v_new, acc, idx, fuel,
+            pos, v, gc, FLAT_LANE, FLAT_GRADE, kernel_driver(p), DT, 0, -1, np.nan, v_new, acc,
+            idx, fuel,
         )  # fmt: skip
         if v_lead is not None:
             v_new[0] = v_lead
@@ -89,11 +87,13 @@ def test_schedule_switches_at_the_change_step() -> None:
     )  # fmt: skip
     sched = driver_schedule(s)
     assert [k for k, _ in sched] == [0, 12000, 36000]
-    base = driver_params(s)
+    base = s.driver
     assert sched[0][1] == base
     assert sched[1][1] == dataclasses.replace(base, T_s=1.3, v_des_mps=25.7)
     assert sched[2][1] == base  # dry again: the parameters of the start
-    assert driver_schedule(load_scenario("default")) == [(0, base)]
+    dry = load_scenario("default").driver
+    assert driver_schedule(load_scenario("default")) == [(0, dry)]
+    assert dataclasses.replace(base, change_at_s=(), T_after_s=(), v_des_after_mps=()) == dry
 
 
 def test_free_flow_converges_to_the_new_desired_speed() -> None:
