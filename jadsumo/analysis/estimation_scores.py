@@ -104,8 +104,7 @@ def density_rmse(est: pd.DataFrame, congested_above_veh_km: float) -> tuple[floa
 
 # A cell counts as congested for the density RMSE when its true space-mean speed over the CTM
 # step before the analysis is below this: the 60-s loop speed that marks a jam in
-# :func:`jadsumo.analysis.estimation_scores.true_fundamental_diagram` (15 m/s; free flow here is 24-27 m/s,
-# the sag queue 0-12 m/s).
+# :func:`true_fundamental_diagram` (15 m/s; free flow here is 24-27 m/s, the sag queue 0-12 m/s).
 CONGESTED_BELOW_MPS = JAM_SPEED_MPS
 
 
@@ -115,9 +114,8 @@ def estimation_products(
     """``estimates.parquet`` and ``parameters.parquet`` tables and the estimation metrics.
 
     The truth for scoring: cell densities and space-mean speeds from the trajectories over the
-    CTM step before each analysis time (:func:`jadsumo.analysis.estimation_scores.cell_densities`,
-    :func:`cell_speeds`), and the FD the loops show
-    (:func:`jadsumo.analysis.estimation_scores.true_fundamental_diagram`). The congested RMSE is over the cells
+    CTM step before each analysis time (:func:`cell_densities`, :func:`cell_speeds`), and the
+    FD the loops show (:func:`true_fundamental_diagram`). The congested RMSE is over the cells
     whose true speed is below :data:`CONGESTED_BELOW_MPS` (:func:`congested_density_rmse`).
     """
     s = est.scenario

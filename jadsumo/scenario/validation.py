@@ -173,7 +173,7 @@ def _validate_driver(s: Scenario) -> None:
     _positive("driver.alpha_mps2", dr.alpha_mps2, 10.0)
     _positive("driver.beta_mps2", dr.beta_mps2, 10.0)
     _positive("driver.delta", dr.delta, 20.0)
-    _nonneg("driver.s0_m", dr.s0_m, 20.0)
+    _positive("driver.s0_m", dr.s0_m, 20.0)  # s* >= s0 > 0: no 0/0 at standstill
     _positive("driver.T_s", dr.T_s, 10.0)
     _positive("driver.length_m", dr.length_m, 30.0)
     _nonneg("driver.theta_mps2", dr.theta_mps2, 20.0)

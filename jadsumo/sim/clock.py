@@ -28,7 +28,7 @@ v_des is rare.
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from time import perf_counter as clock
 from typing import Protocol
 
@@ -40,6 +40,7 @@ from jadsumo.estimation.periodic import PeriodicEstimation
 from jadsumo.numeric import FloatArray
 from jadsumo.scenario.schema import Scenario
 from jadsumo.sim.network import ABV_ID, NetworkFiles, loop_chainages, loop_ids
+from jadsumo.sim.platoon import Platoon, sync_errors
 from jadsumo.sim.recorder import Recorder
 from jadsumo.sim.sumo import SumoSession
 from jadsumo.truth.drivers import driver_schedule
@@ -62,41 +63,6 @@ class Timings:
 
     def as_dict(self) -> dict[str, float]:
         return {k: round(v, 4) for k, v in dataclasses.asdict(self).items()}
-
-
-@dataclass
-class Platoon:
-    """Vehicles on the lane, front (index 0) to back, mirrored from SUMO."""
-
-    ids: list[str] = field(default_factory=list)
-    pos: FloatArray = field(default_factory=lambda: np.empty(0))  # lane position of the front
-    v: FloatArray = field(default_factory=lambda: np.empty(0))
-    gc: FloatArray = field(default_factory=lambda: np.empty(0))  # compensated gradient (eq. 6)
-    accel: FloatArray = field(default_factory=lambda: np.empty(0))  # over the last step
-    fuel: FloatArray = field(default_factory=lambda: np.empty(0))  # VT-Micro so far [ml]
-    n_fresh: int = 0  # vehicles at the back not yet under external control
-
-    def drop_front(self, arrived: tuple[str, ...]) -> dict[str, float]:
-        """Remove the arrived vehicles; returns their accumulated fuel [ml]."""
-        gone = set(arrived)  # on one lane always the front vehicles; not assumed here
-        keep = np.array([i not in gone for i in self.ids])
-        fuel = {v: float(f) for v, f, kp in zip(self.ids, self.fuel, keep, strict=True) if not kp}
-        self.ids = [i for i in self.ids if i not in gone]
-        self.pos, self.v, self.gc, self.accel, self.fuel = (
-            a[keep] for a in (self.pos, self.v, self.gc, self.accel, self.fuel)
-        )
-        self.n_fresh = min(self.n_fresh, len(self.ids))
-        return fuel
-
-    def append(self, ids: tuple[str, ...], pos: FloatArray, v: FloatArray, gc: FloatArray) -> None:
-        order = np.argsort(-pos, kind="stable")  # several in one step: front first
-        self.ids.extend(ids[i] for i in order)
-        self.pos = np.concatenate((self.pos, pos[order]))
-        self.v = np.concatenate((self.v, v[order]))
-        self.gc = np.concatenate((self.gc, gc[order]))
-        self.accel = np.concatenate((self.accel, np.zeros(len(ids))))
-        self.fuel = np.concatenate((self.fuel, np.zeros(len(ids))))
-        self.n_fresh += len(ids)
 
 
 class SimHooks(Protocol):
@@ -242,7 +208,7 @@ class CoSimulation:
         self.tm.bookkeeping += t4 - t3
         plat = self.plat
         if plat.ids and (self.sumo_drives or (k + 1) % self.every_sync == 0):
-            self.synchronise()
+            self.synchronise(t_now)
         if (k + 1) % self.every_traj == 0 and plat.ids:
             chainage = self.geom.to_chainage(plat.pos)
             self.rec.trajectories(t_now, plat.ids, chainage, plat.v, plat.accel)
@@ -324,14 +290,14 @@ class CoSimulation:
                     self.hooks.on_abv(self.sim)
         self.stats.sumo_collisions += sim.colliding_count()
 
-    def synchronise(self) -> None:
-        """SUMO's own state: check the mirror against it and re-synchronise."""
+    def synchronise(self, t_now: float) -> None:
+        """SUMO's own state: check the mirror against it (:func:`sync_errors`: above round-off
+        the run fails) and re-synchronise."""
         plat, stats = self.plat, self.stats
         pos_sumo = self.sim.lane_positions(plat.ids)
         v_sumo = self.sim.speeds(plat.ids)
         if not self.sumo_drives:
-            err = float(np.max(np.abs(pos_sumo - plat.pos)))
-            err_v = float(np.max(np.abs(v_sumo - plat.v)))
+            err, err_v = sync_errors(plat, pos_sumo, v_sumo, t_now)
             stats.max_sync_error_m = max(stats.max_sync_error_m, err)
             stats.max_sync_error_mps = max(stats.max_sync_error_mps, err_v)
         plat.pos = pos_sumo

@@ -1,0 +1,79 @@
+"""The platoon mirror: the vehicles on the lane, front to back, kept in arrays beside SUMO,
+and the check that SUMO's own state still equals it (to round-off, or the run fails).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from jadsumo.numeric import FloatArray
+
+
+@dataclass
+class Platoon:
+    """Vehicles on the lane, front (index 0) to back, mirrored from SUMO."""
+
+    ids: list[str] = field(default_factory=list)
+    pos: FloatArray = field(default_factory=lambda: np.empty(0))  # lane position of the front
+    v: FloatArray = field(default_factory=lambda: np.empty(0))
+    gc: FloatArray = field(default_factory=lambda: np.empty(0))  # compensated gradient (eq. 6)
+    accel: FloatArray = field(default_factory=lambda: np.empty(0))  # over the last step
+    fuel: FloatArray = field(default_factory=lambda: np.empty(0))  # VT-Micro so far [ml]
+    n_fresh: int = 0  # vehicles at the back not yet under external control
+
+    def drop_front(self, arrived: tuple[str, ...]) -> dict[str, float]:
+        """Remove the arrived vehicles; returns their accumulated fuel [ml]."""
+        gone = set(arrived)  # on one lane always the front vehicles; not assumed here
+        keep = np.array([i not in gone for i in self.ids])
+        fuel = {v: float(f) for v, f, kp in zip(self.ids, self.fuel, keep, strict=True) if not kp}
+        self.ids = [i for i in self.ids if i not in gone]
+        self.pos, self.v, self.gc, self.accel, self.fuel = (
+            a[keep] for a in (self.pos, self.v, self.gc, self.accel, self.fuel)
+        )
+        self.n_fresh = min(self.n_fresh, len(self.ids))
+        return fuel
+
+    def append(self, ids: tuple[str, ...], pos: FloatArray, v: FloatArray, gc: FloatArray) -> None:
+        order = np.argsort(-pos, kind="stable")  # several in one step: front first
+        self.ids.extend(ids[i] for i in order)
+        self.pos = np.concatenate((self.pos, pos[order]))
+        self.v = np.concatenate((self.v, v[order]))
+        self.gc = np.concatenate((self.gc, gc[order]))
+        self.accel = np.concatenate((self.accel, np.zeros(len(ids))))
+        self.fuel = np.concatenate((self.fuel, np.zeros(len(ids))))
+        self.n_fresh += len(ids)
+
+
+SYNC_TOLERANCE_M = 1e-6
+"""How far [m] SUMO's position of a vehicle may be from the truth's before the run fails. The
+mirror is SUMO's state bit for bit in every run so far (0.0); 1e-6 m leaves room for round-off
+only: anything larger means SUMO did not apply an imposed speed as the truth computed it."""
+SYNC_TOLERANCE_MPS = 1e-6
+"""The same for speeds [m/s]."""
+
+
+class SyncError(RuntimeError):
+    """SUMO's state left the truth (the run fails: exit status 1, no run directory)."""
+
+
+def sync_errors(
+    plat: Platoon, pos_sumo: FloatArray, v_sumo: FloatArray, t_s: float
+) -> tuple[float, float]:
+    """The largest |position| [m] and |speed| [m/s] differences between SUMO's state and the
+    mirror; raises :class:`SyncError` naming the vehicle and the time when either is above
+    :data:`SYNC_TOLERANCE_M` / :data:`SYNC_TOLERANCE_MPS`."""
+    dp = np.abs(pos_sumo - plat.pos)
+    dv = np.abs(v_sumo - plat.v)
+    for diff, tol, what, unit in ((dp, SYNC_TOLERANCE_M, "position", "m"),
+                                  (dv, SYNC_TOLERANCE_MPS, "speed", "m/s")):  # fmt: skip
+        over = np.flatnonzero(~(diff <= tol))  # NaN counts as over
+        if over.size:
+            i = int(over[np.argmax(np.where(np.isfinite(diff[over]), diff[over], np.inf))])
+            raise SyncError(
+                f"SUMO's state left the truth at t = {t_s:g} s: vehicle {plat.ids[i]}'s {what} "
+                f"differs by {diff[i]:.3g} {unit} (tolerance {tol:g} {unit}); SUMO did not "
+                "apply the imposed speeds as computed"
+            )
+    return (float(dp.max()) if dp.size else 0.0), (float(dv.max()) if dv.size else 0.0)
