@@ -236,3 +236,11 @@ def test_docs_and_docstrings_name_modules_and_names_that_exist() -> None:
         if (d := _dangling_references(p.read_text("utf-8")))
     }
     assert not bad, bad
+
+
+def test_the_module_map_names_every_module() -> None:
+    """docs/ARCHITECTURE.md has one line per module (a new module must be added there)."""
+    text = (PKG.parent / "docs" / "ARCHITECTURE.md").read_text("utf-8")
+    missing = [str(p.relative_to(PKG)) for p in sorted(PKG.rglob("*.py"))
+               if p.name != "__init__.py" and f"`{p.name}`" not in text]  # fmt: skip
+    assert not missing, missing
