@@ -223,3 +223,42 @@ def test_dry_run_lists_the_runs_and_writes_nothing(
     last = capsys.readouterr().out.splitlines()[-1]
     assert last == "38 runs (38 cases, 0 shared no-JAD twins) into p: 0 complete, 38 to run"
     assert _snapshot(tmp_path) == before
+
+
+def test_a_corrupt_sweep_lock_is_one_line(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from jadsumo.rundir import write_marker
+
+    monkeypatch.chdir(tmp_path)
+    _fixture_files(tmp_path)
+    (tmp_path / "sw").mkdir()
+    write_marker(tmp_path / "sw", "sweep")
+    (tmp_path / "sw" / ".sweep.lock").write_bytes(b"\xff\xfe garbage")
+    before = _snapshot(tmp_path)
+    assert main(["sweep", "grid_ok.toml", "--out", "sw", "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == (
+        "jadsumo sweep: error: --out 'sw': .sweep.lock there is unreadable (not 'HOST PID'); "
+        "remove it if no sweep is writing into that folder"
+    )
+    assert _snapshot(tmp_path) == before
+
+
+def test_a_full_disk_leaves_no_half_written_directory(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import errno
+
+    from jadsumo.rundir import write_json
+
+    def no_space(data: object, path: Path) -> None:
+        raise OSError(errno.ENOSPC, "No space left on device", str(path))
+
+    monkeypatch.setattr("jadsumo.experiments.run.write_json", no_space)
+    assert write_json is not no_space
+    argv = ["run", "ci-breakdown", "--set", "duration_s=120.0", "--out", str(tmp_path / "r"),
+            "--no-progress"]  # fmt: skip
+    assert main(argv) == 1
+    assert "No space left on device" in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == []
