@@ -173,7 +173,15 @@ def test_bad_input_is_one_line_exit_2_and_nothing_written(
     monkeypatch.chdir(tmp_path)
     monkeypatch.delenv("DISPLAY", raising=False)
     _fixture_files(tmp_path)
-    before = _snapshot(tmp_path)
+    assert_refused(argv, message, tmp_path, capsys)
+
+
+def assert_refused(
+    argv: list[str], message: str, root: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``jadsumo argv`` exits 2 with one stderr line holding ``message``, and every file
+    under ``root`` is byte for byte what it was."""
+    before = _snapshot(root)
     try:
         code = main(argv)
     except SystemExit as exc:  # argparse's own errors
@@ -182,7 +190,7 @@ def test_bad_input_is_one_line_exit_2_and_nothing_written(
     assert code == 2, err
     assert message in err, err
     assert len(err.strip().splitlines()) == 1, err
-    assert _snapshot(tmp_path) == before  # nothing written, nothing touched
+    assert _snapshot(root) == before  # nothing written, nothing touched
 
 
 def test_the_table_is_big_and_distinct() -> None:

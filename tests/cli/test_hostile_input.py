@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from jadsumo.cli.commands import main
-from tests.cli.test_cli_errors import _fixture_files, _snapshot
+from tests.cli.test_cli_errors import _fixture_files, _snapshot, assert_refused
 
 HOSTILE = [
     # estimate --set: only what a re-estimate of recorded loop data can honour
@@ -107,16 +107,7 @@ def test_hostile_input_exit_2_one_line_nothing_changed(
     (tmp_path / "grid_reserved.toml").write_text(
         '[[cases]]\nname = "summary.csv"\nseed = 2\n', encoding="utf-8"
     )
-    before = _snapshot(tmp_path)
-    try:
-        code = main(argv)
-    except SystemExit as exc:  # argparse's own errors
-        code = exc.code
-    err = capsys.readouterr().err
-    assert code == 2, err
-    assert message in err, err
-    assert len(err.strip().splitlines()) == 1, err
-    assert _snapshot(tmp_path) == before
+    assert_refused(argv, message, tmp_path, capsys)
 
 
 # --------------------------------------------------------------------------- corrupt runs
@@ -200,13 +191,7 @@ def test_a_corrupt_run_directory_is_one_line_naming_the_file(
     shutil.copytree(real_run, tmp_path / "RUN")
     monkeypatch.chdir(tmp_path)
     _corrupt(tmp_path / "RUN", how)
-    before = _snapshot(tmp_path)
-    code = main(argv)
-    err = capsys.readouterr().err
-    assert code == 2, err
-    assert message in err, err
-    assert len(err.strip().splitlines()) == 1, err
-    assert _snapshot(tmp_path) == before
+    assert_refused(argv, message, tmp_path, capsys)
 
 
 def test_dry_run_lists_the_runs_and_writes_nothing(
