@@ -209,6 +209,13 @@ def test_modules_and_functions_are_short(module: str) -> None:
     assert not long, long
 
 
+def _root_public(module: str) -> set[str]:
+    """The package root's public names (imported on first use, see jadsumo/__init__.py)."""
+    import jadsumo
+
+    return set(jadsumo.__all__) if module == "jadsumo" else set()
+
+
 def _dangling_references(text: str) -> list[str]:
     bad = []
     for ref in sorted(set(re.findall(r"\bjadsumo(?:\.[A-Za-z_][A-Za-z0-9_]*)+", text))):
@@ -217,7 +224,7 @@ def _dangling_references(text: str) -> list[str]:
         module = ".".join(parts[:k])
         if module not in MODULES:
             bad.append(ref)
-        elif k < len(parts) and parts[k] not in _defined(module) | {"py"}:
+        elif k < len(parts) and parts[k] not in _defined(module) | {"py"} | _root_public(module):
             if f"{module}.{parts[k]}" not in MODULES:
                 bad.append(ref)
     root = PKG.parent

@@ -2,6 +2,6 @@
 
 import sys
 
-from jadsumo.cli.commands import main
+from jadsumo.cli.entry import main
 
 sys.exit(main())

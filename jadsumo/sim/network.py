@@ -16,12 +16,11 @@ from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
 import numpy as np
-import sumo
-import sumolib
 from numpy.typing import NDArray
 
 from jadsumo.numeric import FloatArray
 from jadsumo.scenario.schema import Road, Scenario
+from jadsumo.sim.sumo import sumo_home
 from jadsumo.truth.demand import arrival_times
 from jadsumo.truth.road import elevation
 
@@ -36,7 +35,7 @@ NET_FILES = ("sag.nod.xml", "sag.edg.xml", "sag.net.xml")
 
 def netconvert_binary() -> str:
     """Path of the netconvert that ships with the eclipse-sumo wheel."""
-    return str(Path(sumo.SUMO_HOME) / "bin" / "netconvert")
+    return str(sumo_home() / "bin" / "netconvert")
 
 
 def shape_chainage(road: Road) -> FloatArray:
@@ -140,6 +139,8 @@ class LaneGeometry:
 
     @classmethod
     def from_net(cls, net_file: Path) -> LaneGeometry:
+        import sumolib
+
         net = sumolib.net.readNet(str(net_file), withInternal=False)
         lane = net.getLane(LANE_ID)
         pts = np.array(lane.getShape3D(), dtype=float)

@@ -17,10 +17,7 @@ from pathlib import Path
 from types import TracebackType
 from typing import Any
 
-import libsumo
 import numpy as np
-import sumo
-import traci
 from numpy.typing import NDArray
 
 from jadsumo.numeric import FloatArray
@@ -35,9 +32,21 @@ class SumoError(RuntimeError):
     """SUMO failed (at start or mid-run); the message says what was being done."""
 
 
+def sumo_home() -> Path:
+    """The SUMO installation of the ``eclipse-sumo`` wheel.
+
+    SUMO's wheels set ``SUMO_HOME`` and ``PROJ_LIB`` in the environment when they are
+    imported; jadsumo imports them only here and when a simulation starts, so importing
+    jadsumo changes no environment variable.
+    """
+    import sumo
+
+    return Path(sumo.SUMO_HOME)
+
+
 def sumo_binary(gui: bool = False) -> str:
     """Path of ``sumo`` / ``sumo-gui`` from the eclipse-sumo wheel (no SUMO_HOME needed)."""
-    return str(Path(sumo.SUMO_HOME) / "bin" / ("sumo-gui" if gui else "sumo"))
+    return str(sumo_home() / "bin" / ("sumo-gui" if gui else "sumo"))
 
 
 def sumo_command(
@@ -108,7 +117,11 @@ class SumoSession:
         self.gui = Path(self.command[0]).name.startswith("sumo-gui")
         # libsumo (in-process, fast) has no GUI in the PyPI wheel: sumo-gui runs through TraCI,
         # the same API over a socket, driving the same simulation core
-        self.api: Any = traci if self.gui else libsumo
+        if self.gui:
+            import traci as api
+        else:
+            import libsumo as api
+        self.api: Any = api
         self._last_time = 0.0  # SUMO's clock, kept here too so errors can name the time
         self._dt = 0.0
 
