@@ -73,7 +73,7 @@ BAD: list[tuple[list[str], str]] = [
     ),
     (["driver.v_des_mps=45"], "driver.v_des_mps = 45.0: must be in (0, 40]"),
     (["driver.T_s=0"], "driver.T_s = 0.0: must be in (0, 10]"),
-    (["driver.s0_m=-1"], "driver.s0_m = -1.0: must be in [0, 20]"),
+    (["driver.s0_m=-1"], "driver.s0_m = -1.0: must be in (0, 20]"),
     (["driver.lambda_per_s=-1e-4"], "driver.lambda_per_s = -0.0001: must be in [0, 1]"),
     (["road.sag_begin_m=-5"], "road.sag_begin_m = -5.0: must lie inside the road"),
     (["road.sag_end_m=12000"], "road.sag_end_m = 12000.0: must lie in (road.sag_begin_m"),
