@@ -29,8 +29,8 @@ from jadsumo.estimation.periodic import PeriodicEstimation
 from jadsumo.rundir import read_table
 from jadsumo.scenario.errors import ScenarioError
 from jadsumo.scenario.loading import load_scenario
+from jadsumo.scenario.rules import is_multiple
 from jadsumo.scenario.schema import Scenario
-from jadsumo.scenario.validation import is_multiple
 from jadsumo.sim.clock import simulate
 from jadsumo.sim.network import ABV_ID, build_network
 from jadsumo.sim.sumo import SumoSession, sumo_command

@@ -35,6 +35,7 @@ __all__ = [
     "Output",
     "Road",
     "Scenario",
+    "Sumo",
 ]
 
 
@@ -94,6 +95,14 @@ class Driver:
     change_at_s: tuple[float, ...] = ()
     T_after_s: tuple[float, ...] = ()
     v_des_after_mps: tuple[float, ...] = ()
+
+
+@dataclass(frozen=True)
+class Sumo:
+    """SUMO's step: the truth integrates at ``driver.step_s`` in between (:mod:`jadsumo.sim.clock`).
+    0 (default): ``driver.step_s``, and the section is left out of :meth:`Scenario.to_dict`."""
+
+    step_s: float = 0.0  # Δt_SUMO [s]: a whole multiple of driver.step_s; 0 = driver.step_s
 
 
 @dataclass(frozen=True)
@@ -200,6 +209,7 @@ class Scenario:
     road: Road = field(default_factory=Road)
     demand: Demand = field(default_factory=Demand)
     driver: Driver = field(default_factory=Driver)
+    sumo: Sumo = field(default_factory=Sumo)
     detectors: Detectors = field(default_factory=Detectors)
     ctm: CTM = field(default_factory=CTM)
     estimation: Estimation = field(default_factory=Estimation)
@@ -217,6 +227,9 @@ class Scenario:
             return obj
 
         out: dict[str, Any] = conv(self)
+        for name in OPTIONAL_SECTIONS:
+            if getattr(self, name) == SECTIONS[name]():
+                del out[name]
         return out
 
     def replace(self, overrides: dict[str, Any]) -> Scenario:
@@ -225,6 +238,11 @@ class Scenario:
         for key, value in overrides.items():
             set_dotted(data, key, value)
         return build_scenario(data)
+
+    @property
+    def sumo_step_s(self) -> float:
+        """SUMO's step Δt_SUMO [s]: ``sumo.step_s``, or the truth step when that is 0."""
+        return self.sumo.step_s or self.driver.step_s
 
     @property
     def loop_positions_m(self) -> tuple[float, ...]:
@@ -237,6 +255,7 @@ SECTIONS: dict[str, type] = {
     "road": Road,
     "demand": Demand,
     "driver": Driver,
+    "sumo": Sumo,
     "detectors": Detectors,
     "ctm": CTM,
     "estimation": Estimation,
@@ -244,6 +263,7 @@ SECTIONS: dict[str, type] = {
     "output": Output,
 }
 TOP_LEVEL = ("name", "seed", "duration_s")
+OPTIONAL_SECTIONS = ("sumo",)  # left out of Scenario.to_dict at their defaults
 
 
 def set_dotted(data: dict[str, Any], key: str, value: Any) -> None:

@@ -3,10 +3,11 @@
 :func:`validate` raises a :class:`~jadsumo.scenario.errors.ScenarioError` on the first problem,
 its message naming the field, the value and what is allowed (``"<field> = <value>: <allowed>"``).
 It runs one validator per section, in a fixed order, each with the cross-field rules of its
-section. The cross-field rules tie the grids together: the run, the loops' period, the CTM
-step, the control step and the trajectory period are whole multiples of the truth step
-``driver.step_s`` (:func:`is_multiple`); loops sit on CTM cell boundaries; the EKF's free-flow
-speed bounds keep the CFL condition ``v_fr·ctm.step_s <= ctm.cell_m``.
+section. The cross-field rules tie the grids together: SUMO's step ``sumo.step_s`` is a whole
+multiple of the truth step ``driver.step_s``; the run, the loops' period, the CTM step, the
+control step and the trajectory period are whole multiples of SUMO's step (named ``driver.step_s``
+while ``sumo.step_s`` is 0: the truth step); loops sit on CTM cell boundaries; the EKF's
+free-flow speed bounds keep the CFL condition ``v_fr·ctm.step_s <= ctm.cell_m``.
 :func:`jadsumo.scenario.schema.build_scenario` calls it on every scenario it builds (so every
 scenario :func:`jadsumo.scenario.loading.load_scenario` returns is validated).
 
@@ -17,49 +18,31 @@ from __future__ import annotations
 
 import math
 import re
-import typing
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
-from jadsumo.scenario.errors import ScenarioError
+from jadsumo.scenario.rules import (
+    SUMO_TIME_RESOLUTION_S,
+    fail,
+    is_multiple,
+    multiple,
+    nonneg,
+    positive,
+)
 
 if TYPE_CHECKING:
     from jadsumo.scenario.schema import Scenario
 
-__all__ = ["is_multiple", "validate"]
+__all__ = ["validate"]
 
 
 _NAME_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*")
 MAX_NAME_CHARS = 120
 """The longest name: a directory's, whose temporary sibling ``.<name>.tmp-<pid>`` must fit."""
-SUMO_TIME_RESOLUTION_S = 0.001
-"""SUMO counts time in whole milliseconds: its step must be a multiple of this."""
 
 
-def _fail(path: str, value: Any, allowed: str) -> typing.NoReturn:
-    raise ScenarioError(f"{path} = {value!r}: {allowed}")
-
-
-def _positive(path: str, value: float, upper: float = math.inf) -> None:
-    if not 0.0 < value <= upper:
-        rng = "must be > 0" if math.isinf(upper) else f"must be in (0, {upper:g}]"
-        _fail(path, value, rng)
-
-
-def _nonneg(path: str, value: float, upper: float = math.inf) -> None:
-    if not 0.0 <= value <= upper:
-        rng = "must be >= 0" if math.isinf(upper) else f"must be in [0, {upper:g}]"
-        _fail(path, value, rng)
-
-
-def is_multiple(value: float, step: float, rel: float = 1e-9) -> bool:
-    """True if ``value`` is a positive integer multiple of ``step`` (to round-off)."""
-    k = round(value / step)
-    return k >= 1 and abs(value - k * step) <= rel * max(abs(value), step)
-
-
-def _multiple(path: str, value: float, step_path: str, step: float) -> None:
-    if not is_multiple(value, step):
-        _fail(path, value, f"must be a positive integer multiple of {step_path} = {step:g}")
+def _on_sumo_step(path: str, value: float, s: Scenario) -> None:
+    """``value`` a whole number of SUMO steps (``driver.step_s`` when ``sumo.step_s`` is 0)."""
+    multiple(path, value, "sumo.step_s" if s.sumo.step_s else "driver.step_s", s.sumo_step_s)
 
 
 def _validate_driver_changes(s: Scenario) -> None:
@@ -71,7 +54,7 @@ def _validate_driver_changes(s: Scenario) -> None:
     for name in ("T_after_s", "v_des_after_mps"):
         values = getattr(dr, name)
         if len(values) != n:
-            _fail(
+            fail(
                 f"driver.{name}",
                 list(values),
                 f"must have as many values as driver.change_at_s ({n}), has {len(values)}",
@@ -79,14 +62,14 @@ def _validate_driver_changes(s: Scenario) -> None:
     for i, t in enumerate(dr.change_at_s):
         path = f"driver.change_at_s[{i}]"
         if not 0.0 < t < s.duration_s:
-            _fail(path, t, f"must lie inside the run (0, duration_s = {s.duration_s:g})")
-        _multiple(path, t, "driver.step_s", dr.step_s)
+            fail(path, t, f"must lie inside the run (0, duration_s = {s.duration_s:g})")
+        multiple(path, t, "driver.step_s", dr.step_s)
         if i and not t > dr.change_at_s[i - 1]:
-            _fail(path, t, "change times must be strictly increasing")
-        _positive(f"driver.T_after_s[{i}]", dr.T_after_s[i], 10.0)
+            fail(path, t, "change times must be strictly increasing")
+        positive(f"driver.T_after_s[{i}]", dr.T_after_s[i], 10.0)
         v = dr.v_des_after_mps[i]
         if not s.jad.v_si_min_mps <= v <= 40.0:
-            _fail(
+            fail(
                 f"driver.v_des_after_mps[{i}]",
                 v,
                 f"must be in [jad.v_si_min_mps = {s.jad.v_si_min_mps:g}, 40]",
@@ -104,6 +87,7 @@ def validate(s: Scenario) -> None:
     _validate_road(s)
     _validate_demand(s)
     _validate_driver(s)
+    _validate_sumo(s)
     _validate_detectors(s)
     _validate_loop_fault(s)
     _validate_ctm(s)
@@ -115,26 +99,26 @@ def validate(s: Scenario) -> None:
 def _validate_top_level(s: Scenario) -> None:
     """``name``, ``seed`` and ``duration_s``."""
     if not _NAME_RE.fullmatch(s.name):
-        _fail("name", s.name, "must be a non-empty file name of letters, digits, '.', '_', '-'")
+        fail("name", s.name, "must be a non-empty file name of letters, digits, '.', '_', '-'")
     if len(s.name) > MAX_NAME_CHARS:
-        _fail(
+        fail(
             "name",
             f"{s.name[:20]}...",
             f"must be at most {MAX_NAME_CHARS} characters, has {len(s.name)}",
         )
     if not 0 <= s.seed < 2**31:
-        _fail("seed", s.seed, "must be in [0, 2147483647]")
-    _positive("duration_s", s.duration_s, 86400.0)
+        fail("seed", s.seed, "must be in [0, 2147483647]")
+    positive("duration_s", s.duration_s, 86400.0)
 
 
 def _validate_road(s: Scenario) -> None:
     """``[road]``: the length, the sag inside the road, the grades."""
     r = s.road
-    _positive("road.length_m", r.length_m, 100_000.0)
+    positive("road.length_m", r.length_m, 100_000.0)
     if not 0.0 < r.sag_begin_m < r.length_m:
-        _fail("road.sag_begin_m", r.sag_begin_m, f"must lie inside the road (0, {r.length_m:g})")
+        fail("road.sag_begin_m", r.sag_begin_m, f"must lie inside the road (0, {r.length_m:g})")
     if not r.sag_begin_m < r.sag_end_m < r.length_m:
-        _fail(
+        fail(
             "road.sag_end_m",
             r.sag_end_m,
             f"must lie in (road.sag_begin_m = {r.sag_begin_m:g}, road.length_m = {r.length_m:g})",
@@ -142,72 +126,88 @@ def _validate_road(s: Scenario) -> None:
     for name in ("grade_down", "grade_up"):
         g = getattr(r, name)
         if not -0.1 <= g <= 0.1:
-            _fail(f"road.{name}", g, "must be a fraction in [-0.1, 0.1] (0.03 means +3 %)")
+            fail(f"road.{name}", g, "must be a fraction in [-0.1, 0.1] (0.03 means +3 %)")
 
 
 def _validate_demand(s: Scenario) -> None:
     """``[demand]``: parallel lists, times from 0 strictly increasing, flows in [0, 3600]."""
     d = s.demand
     if len(d.time_s) != len(d.flow_veh_h):
-        _fail(
+        fail(
             "demand.flow_veh_h",
             list(d.flow_veh_h),
             f"must have as many values as demand.time_s ({len(d.time_s)}), has {len(d.flow_veh_h)}",
         )
     if len(d.time_s) == 0:
-        _fail("demand.time_s", [], "must have at least one value")
+        fail("demand.time_s", [], "must have at least one value")
     if d.time_s[0] != 0.0:
-        _fail("demand.time_s", list(d.time_s), "must start at 0.0")
+        fail("demand.time_s", list(d.time_s), "must start at 0.0")
     for i in range(1, len(d.time_s)):
         if not d.time_s[i] > d.time_s[i - 1]:
-            _fail(f"demand.time_s[{i}]", d.time_s[i], "times must be strictly increasing")
+            fail(f"demand.time_s[{i}]", d.time_s[i], "times must be strictly increasing")
     for i, q in enumerate(d.flow_veh_h):
-        _nonneg(f"demand.flow_veh_h[{i}]", q, 3600.0)
+        nonneg(f"demand.flow_veh_h[{i}]", q, 3600.0)
 
 
 def _validate_driver(s: Scenario) -> None:
     """``[driver]``: the IDM+ parameters and the truth step, ``duration_s`` a whole number
     of truth steps, then the mid-run changes (:func:`_validate_driver_changes`)."""
     dr = s.driver
-    _positive("driver.v_des_mps", dr.v_des_mps, 40.0)
-    _positive("driver.alpha_mps2", dr.alpha_mps2, 10.0)
-    _positive("driver.beta_mps2", dr.beta_mps2, 10.0)
-    _positive("driver.delta", dr.delta, 20.0)
-    _positive("driver.s0_m", dr.s0_m, 20.0)  # s* >= s0 > 0: no 0/0 at standstill
-    _positive("driver.T_s", dr.T_s, 10.0)
-    _positive("driver.length_m", dr.length_m, 30.0)
-    _nonneg("driver.theta_mps2", dr.theta_mps2, 20.0)
-    _nonneg("driver.lambda_per_s", dr.lambda_per_s, 1.0)
-    _positive("driver.step_s", dr.step_s, 1.0)
+    positive("driver.v_des_mps", dr.v_des_mps, 40.0)
+    positive("driver.alpha_mps2", dr.alpha_mps2, 10.0)
+    positive("driver.beta_mps2", dr.beta_mps2, 10.0)
+    positive("driver.delta", dr.delta, 20.0)
+    positive("driver.s0_m", dr.s0_m, 20.0)  # s* >= s0 > 0: no 0/0 at standstill
+    positive("driver.T_s", dr.T_s, 10.0)
+    positive("driver.length_m", dr.length_m, 30.0)
+    nonneg("driver.theta_mps2", dr.theta_mps2, 20.0)
+    nonneg("driver.lambda_per_s", dr.lambda_per_s, 1.0)
+    positive("driver.step_s", dr.step_s, 1.0)
     if not is_multiple(dr.step_s, SUMO_TIME_RESOLUTION_S):
-        _fail(
+        fail(
             "driver.step_s",
             dr.step_s,
             f"must be a multiple of {SUMO_TIME_RESOLUTION_S:g} s (SUMO's time resolution) "
             "in [0.001, 1]",
         )
-    _multiple("duration_s", s.duration_s, "driver.step_s", dr.step_s)
+    multiple("duration_s", s.duration_s, "driver.step_s", dr.step_s)
     _validate_driver_changes(s)
+
+
+def _validate_sumo(s: Scenario) -> None:
+    """``[sumo]``: 0 (the truth step) or a multiple of the truth step and of SUMO's 1 ms, and
+    ``duration_s`` a whole number of SUMO steps."""
+    st, dt = s.sumo.step_s, s.driver.step_s
+    if st != 0.0 and not (
+        0.0 < st <= 1.0 and is_multiple(st, dt) and is_multiple(st, SUMO_TIME_RESOLUTION_S)
+    ):
+        fail(
+            "sumo.step_s",
+            st,
+            f"must be 0 (= driver.step_s) or a whole multiple of driver.step_s = {dt:g} and of "
+            f"{SUMO_TIME_RESOLUTION_S:g} s (SUMO's time resolution) in (0, 1]",
+        )
+    _on_sumo_step("duration_s", s.duration_s, s)
 
 
 def _validate_detectors(s: Scenario) -> None:
     """``[detectors]``: loops dividing the road, a period on the truth and the CTM steps,
     noise levels, an entrance loop that inserted vehicles cross."""
     r, dr, det = s.road, s.driver, s.detectors
-    _positive("detectors.spacing_m", det.spacing_m, r.length_m)
+    positive("detectors.spacing_m", det.spacing_m, r.length_m)
     if not is_multiple(r.length_m, det.spacing_m):
-        _fail(
+        fail(
             "detectors.spacing_m",
             det.spacing_m,
             f"must divide road.length_m = {r.length_m:g} into whole intervals",
         )
-    _positive("detectors.period_s", det.period_s, s.duration_s)
-    _multiple("detectors.period_s", det.period_s, "driver.step_s", dr.step_s)
-    _multiple("detectors.period_s", det.period_s, "ctm.step_s", s.ctm.step_s)
-    _nonneg("detectors.flow_noise_sd_veh_h", det.flow_noise_sd_veh_h, 3600.0)
-    _nonneg("detectors.occupancy_noise_sd_pct", det.occupancy_noise_sd_pct, 100.0)
+    positive("detectors.period_s", det.period_s, s.duration_s)
+    _on_sumo_step("detectors.period_s", det.period_s, s)
+    multiple("detectors.period_s", det.period_s, "ctm.step_s", s.ctm.step_s)
+    nonneg("detectors.flow_noise_sd_veh_h", det.flow_noise_sd_veh_h, 3600.0)
+    nonneg("detectors.occupancy_noise_sd_pct", det.occupancy_noise_sd_pct, 100.0)
     if not dr.length_m < det.end_offset_m < det.spacing_m / 2:
-        _fail(
+        fail(
             "detectors.end_offset_m",
             det.end_offset_m,
             f"must be in (driver.length_m = {dr.length_m:g}, detectors.spacing_m/2 = "
@@ -224,16 +224,16 @@ def _validate_loop_fault(s: Scenario) -> None:
     loops = set(s.loop_positions_m)
     for i, x in enumerate(det.fault_loops_m):
         if x not in loops:
-            _fail(
+            fail(
                 f"detectors.fault_loops_m[{i}]",
                 x,
                 f"must be a loop position (multiples of detectors.spacing_m = "
                 f"{det.spacing_m:g} in [0, {s.road.length_m:g}])",
             )
     if not det.fault_loops_m:
-        _fail("detectors.fault_loops_m", [], "must name at least one loop when fault is set")
+        fail("detectors.fault_loops_m", [], "must name at least one loop when fault is set")
     if not 0.0 <= det.fault_from_s < det.fault_until_s <= s.duration_s:
-        _fail(
+        fail(
             "detectors.fault_until_s",
             det.fault_until_s,
             f"need 0 <= detectors.fault_from_s ({det.fault_from_s:g}) < fault_until_s <= "
@@ -246,22 +246,22 @@ def _validate_ctm(s: Scenario) -> None:
     most the loop period on the truth step, the sag cells from a cell boundary, the jam
     density. (The FD's initial values are checked against ``[estimation]``'s bounds.)"""
     r, det, c = s.road, s.detectors, s.ctm
-    _positive("ctm.cell_m", c.cell_m, r.length_m)
+    positive("ctm.cell_m", c.cell_m, r.length_m)
     if not is_multiple(r.length_m, c.cell_m):
-        _fail("ctm.cell_m", c.cell_m, f"cells must tile road.length_m = {r.length_m:g} exactly")
+        fail("ctm.cell_m", c.cell_m, f"cells must tile road.length_m = {r.length_m:g} exactly")
     # loops sit on cell boundaries
-    _multiple("detectors.spacing_m", det.spacing_m, "ctm.cell_m", c.cell_m)
-    _positive("ctm.step_s", c.step_s, det.period_s)
-    _multiple("ctm.step_s", c.step_s, "driver.step_s", s.driver.step_s)
+    multiple("detectors.spacing_m", det.spacing_m, "ctm.cell_m", c.cell_m)
+    positive("ctm.step_s", c.step_s, det.period_s)
+    _on_sumo_step("ctm.step_s", c.step_s, s)
     if not 0.0 <= c.sag_cells_from_m < r.length_m or not (
         c.sag_cells_from_m == 0.0 or is_multiple(c.sag_cells_from_m, c.cell_m)
     ):
-        _fail(
+        fail(
             "ctm.sag_cells_from_m",
             c.sag_cells_from_m,
             f"must be a cell boundary (multiple of ctm.cell_m = {c.cell_m:g}) inside the road",
         )
-    _positive("ctm.rho_jam_veh_km", c.rho_jam_veh_km, 500.0)
+    positive("ctm.rho_jam_veh_km", c.rho_jam_veh_km, 500.0)
 
 
 def _validate_estimation(s: Scenario) -> None:
@@ -271,26 +271,26 @@ def _validate_estimation(s: Scenario) -> None:
     c, e = s.ctm, s.estimation
     v_hi = c.cell_m / c.step_s
     if e.v_fr_max_mps > v_hi + 1e-9:
-        _fail(
+        fail(
             "estimation.v_fr_max_mps",
             e.v_fr_max_mps,
             f"must be <= ctm.cell_m/ctm.step_s = {v_hi:.4g} m/s (CFL condition)",
         )
     if not 0.0 < e.v_fr_min_mps < e.v_fr_max_mps:
-        _fail(
+        fail(
             "estimation.v_fr_min_mps",
             e.v_fr_min_mps,
             f"must be in (0, estimation.v_fr_max_mps = {e.v_fr_max_mps:g})",
         )
     if not e.v_fr_min_mps <= c.v_fr_mps <= e.v_fr_max_mps:
-        _fail(
+        fail(
             "ctm.v_fr_mps",
             c.v_fr_mps,
             f"must be in [estimation.v_fr_min_mps, estimation.v_fr_max_mps] = "
             f"[{e.v_fr_min_mps:g}, {e.v_fr_max_mps:g}] (CFL: v_fr*ctm.step_s <= ctm.cell_m)",
         )
     if not 0.0 < e.rho_cr_min_veh_km < e.rho_cr_max_veh_km < c.rho_jam_veh_km:
-        _fail(
+        fail(
             "estimation.rho_cr_max_veh_km",
             e.rho_cr_max_veh_km,
             f"need 0 < rho_cr_min_veh_km ({e.rho_cr_min_veh_km:g}) < rho_cr_max_veh_km < "
@@ -299,7 +299,7 @@ def _validate_estimation(s: Scenario) -> None:
     for name in ("rho_cr_nor_veh_km", "rho_cr_sag_veh_km"):
         v = getattr(c, name)
         if not e.rho_cr_min_veh_km <= v <= e.rho_cr_max_veh_km:
-            _fail(
+            fail(
                 f"ctm.{name}",
                 v,
                 f"must be in [estimation.rho_cr_min_veh_km, estimation.rho_cr_max_veh_km] = "
@@ -317,7 +317,7 @@ def _validate_estimation(s: Scenario) -> None:
         "rho_cr_init_sd_veh_km": c.rho_jam_veh_km,
     }
     for name, hi in upper.items():
-        _positive(f"estimation.{name}", getattr(e, name), hi)
+        positive(f"estimation.{name}", getattr(e, name), hi)
 
 
 def _validate_jad(s: Scenario) -> None:
@@ -325,34 +325,34 @@ def _validate_jad(s: Scenario) -> None:
     the road, the slow-in limits, a control step on the truth step, an AbV to control."""
     j = s.jad
     if not 0.0 <= j.abv_depart_s < (s.duration_s if j.abv else math.inf):
-        _fail("jad.abv_depart_s", j.abv_depart_s, f"must be in [0, duration_s = {s.duration_s:g})")
+        fail("jad.abv_depart_s", j.abv_depart_s, f"must be in [0, duration_s = {s.duration_s:g})")
     if not 0.0 <= j.p_jst_m < j.p_jen_m:
-        _fail("jad.p_jst_m", j.p_jst_m, f"must be in [0, jad.p_jen_m = {j.p_jen_m:g})")
+        fail("jad.p_jst_m", j.p_jst_m, f"must be in [0, jad.p_jen_m = {j.p_jen_m:g})")
     if not j.p_jen_m < j.p_ep_m < s.road.length_m:
-        _fail(
+        fail(
             "jad.p_ep_m",
             j.p_ep_m,
             f"must be in (jad.p_jen_m = {j.p_jen_m:g}, road.length_m = {s.road.length_m:g})",
         )
     if not -10.0 <= j.a_si_min_mps2 < 0.0:
-        _fail("jad.a_si_min_mps2", j.a_si_min_mps2, "must be in [-10, 0)")
-    _positive("jad.a_si_max_mps2", j.a_si_max_mps2, 10.0)
-    _positive("jad.v_si_min_mps", j.v_si_min_mps, s.driver.v_des_mps)
-    _positive("jad.control_step_s", j.control_step_s, s.detectors.period_s)
-    _multiple("jad.control_step_s", j.control_step_s, "driver.step_s", s.driver.step_s)
+        fail("jad.a_si_min_mps2", j.a_si_min_mps2, "must be in [-10, 0)")
+    positive("jad.a_si_max_mps2", j.a_si_max_mps2, 10.0)
+    positive("jad.v_si_min_mps", j.v_si_min_mps, s.driver.v_des_mps)
+    positive("jad.control_step_s", j.control_step_s, s.detectors.period_s)
+    _on_sumo_step("jad.control_step_s", j.control_step_s, s)
     if j.enabled and not j.abv:
-        _fail("jad.enabled", True, "needs jad.abv = true (there is no vehicle to control)")
-    _positive("jad.horizon_s", j.horizon_s, 86400.0)
+        fail("jad.enabled", True, "needs jad.abv = true (there is no vehicle to control)")
+    positive("jad.horizon_s", j.horizon_s, 86400.0)
 
 
 def _validate_output(s: Scenario) -> None:
     """``[output]``: the trajectory period on the truth step, the ATT window inside the run."""
     o = s.output
-    _positive("output.trajectory_period_s", o.trajectory_period_s, s.duration_s)
-    _multiple("output.trajectory_period_s", o.trajectory_period_s, "driver.step_s", s.driver.step_s)
+    positive("output.trajectory_period_s", o.trajectory_period_s, s.duration_s)
+    _on_sumo_step("output.trajectory_period_s", o.trajectory_period_s, s)
     w = o.att_window_s
     if w and not (len(w) == 2 and 0.0 <= w[0] < w[1] <= s.duration_s):
-        _fail(
+        fail(
             "output.att_window_s",
             list(w),
             f"must be [] (automatic) or [t0, t1] with 0 <= t0 < t1 <= duration_s = "

@@ -44,6 +44,20 @@ def test_resolved_scenario_round_trips(tmp_path: Path) -> None:
     assert load_scenario(tmp_path / "scenario.toml") == s
 
 
+def test_sumo_step_defaults_to_the_truth_step_and_is_written_only_when_set(
+    tmp_path: Path,
+) -> None:
+    """``sumo.step_s`` = 0 is the truth step, and a scenario at that default writes no [sumo]
+    section (existing run directories stay byte-identical); a set one round-trips."""
+    s = load_scenario("default", ["driver.step_s=0.01"])
+    assert s.sumo.step_s == 0.0 and s.sumo_step_s == 0.01
+    assert "sumo" not in s.to_dict()
+    sub = load_scenario("default", ["driver.step_s=0.01", "sumo.step_s=0.1"])
+    assert sub.sumo_step_s == 0.1 and sub.to_dict()["sumo"] == {"step_s": 0.1}
+    write_toml(sub.to_dict(), tmp_path / "scenario.toml")
+    assert load_scenario(tmp_path / "scenario.toml") == sub
+
+
 def test_parse_override_values() -> None:
     assert parse_override("seed=3") == ("seed", 3)
     assert parse_override("name=abc") == ("name", "abc")
@@ -70,6 +84,30 @@ BAD: list[tuple[list[str], str]] = [
     (
         ["driver.model='krauss'"],
         "driver.model: 'krauss' is not allowed; choose one of 'idm+', 'idm'",
+    ),
+    (
+        ["sumo.step_s=0.05"],
+        "sumo.step_s = 0.05: must be 0 (= driver.step_s) or a whole multiple of driver.step_s "
+        "= 0.1 and of 0.001 s (SUMO's time resolution) in (0, 1]",
+    ),
+    (["sumo.step_s=2.0"], "sumo.step_s = 2.0: must be 0 (= driver.step_s) or a whole multiple"),
+    (["sumo.step_s=-0.1"], "sumo.step_s = -0.1: must be 0 (= driver.step_s) or a whole multiple"),
+    (
+        [
+            "driver.step_s=0.01",
+            "sumo.step_s=0.2",
+            "jad.control_step_s=0.2",
+            "output.trajectory_period_s=0.1",
+        ],
+        "output.trajectory_period_s = 0.1: must be a positive integer multiple of sumo.step_s = 0.2",
+    ),
+    (
+        ["driver.step_s=0.01", "sumo.step_s=0.2", "jad.control_step_s=0.1"],
+        "jad.control_step_s = 0.1: must be a positive integer multiple of sumo.step_s = 0.2",
+    ),
+    (
+        ["driver.step_s=0.01", "sumo.step_s=0.7", "duration_s=7200.0"],
+        "duration_s = 7200.0: must be a positive integer multiple of sumo.step_s = 0.7",
     ),
     (["driver.v_des_mps=45"], "driver.v_des_mps = 45.0: must be in (0, 40]"),
     (["driver.T_s=0"], "driver.T_s = 0.0: must be in (0, 10]"),
