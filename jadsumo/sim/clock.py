@@ -1,38 +1,36 @@
 """The co-simulation clock: one loop, one owner of time.
 
-Every Δt_vt the truth model (IDM+ with gradient, :mod:`jadsumo.truth.idm`) computes the next speed
-of
-every vehicle from the current state and the session imposes it; SUMO then moves the vehicles,
-inserts new ones and removes those that reached the exit. Every step the loops are measured
-on the mirrored positions (:mod:`jadsumo.truth.loops`: counts, time occupancy and speed, with the
-entry and exit times inside the step) and every ΔT_m their period's readings pass the loops'
-measurement model (noise, faults: :class:`jadsumo.truth.loops.LoopMeasurement`); what it returns
-goes to the estimator and, with the true readings and SUMO's own E1 readings beside it for
-cross-checking, to the recorder; every ``output.trajectory_period_s`` the recorder samples the
-trajectories.
+Every Δt_vt (``driver.step_s``) the truth model (IDM+ with gradient, :mod:`jadsumo.truth.kernel`)
+computes every vehicle's next speed and position from the current state; SUMO steps every
+Δt_SUMO (``sumo.step_s``, a whole multiple), moving the vehicles by the speeds imposed on it,
+inserting new ones and removing those that reached the exit. Every truth step the loops are
+measured on the mirrored positions (:mod:`jadsumo.truth.loops`); every ΔT_m their period's
+readings pass the loops' measurement model (:class:`jadsumo.truth.loops.LoopMeasurement`) to the
+estimator and, with SUMO's own E1 readings for cross-checking, to the recorder; every
+``output.trajectory_period_s`` the recorder samples the trajectories.
 
-Time is an integer step counter k (t = k·Δt_vt), so the periodic tasks fire on exact multiples.
+Time is an integer SUMO-step counter k (t = k·Δt_SUMO) and a truth-step counter
+(k·sub + m, sub = Δt_SUMO/Δt_vt), so the periodic tasks fire on exact multiples.
 
-The platoon mirror: on a single lane vehicles never overtake, so the vehicles ordered front to
-back are the insertion order, arrivals leave from the front and new vehicles join at the back.
-The loop keeps their lane positions and speeds in numpy arrays and advances positions itself
-(pos += v·Δt, exactly SUMO's Euler update of an imposed speed) instead of reading them back
-every step; once per loop period it reads SUMO's own positions and speeds, compares and
-re-synchronises (the largest discrepancies are reported as ``max_sync_error_m`` and
-``max_sync_error_mps``; both are 0.0 in every run so far: the mirror is SUMO's state bit for
-bit, which is why the trajectories can be sampled from it). A speed is
-sent to SUMO only when it changes (``setSpeed`` holds until changed), which in free flow at
-v_des is rare.
+The platoon mirror (:class:`jadsumo.sim.platoon.Platoon`): on a single lane vehicles never
+overtake, so front to back is the insertion order. Full-step mode (Δt_SUMO = Δt_vt): the kernel
+advances the mirror by SUMO's own Euler update of an imposed speed (pos += v·Δt), so the mirror
+is SUMO's state bit for bit (``max_sync_error_m`` = 0.0) and a speed is sent only when it
+changes (``setSpeed`` holds). Sub-stepped mode: the kernel integrates ``sub`` truth steps (fuel,
+the AbV's held command and the loops at each), then each vehicle is sent
+(p_truth - p_SUMO)/Δt_SUMO, the one speed whose SUMO update lands on the truth's position; SUMO's
+state then equals the truth's positions to round-off and its speeds are the speeds sent. Once
+per loop period the clock reads SUMO's state and checks it (:func:`jadsumo.sim.platoon.sync_errors`,
+above round-off the run fails); insertions happen at SUMO steps.
 """
 
 from __future__ import annotations
 
-import dataclasses
-from dataclasses import dataclass
 from time import perf_counter as clock
 from typing import Protocol
 
 import numpy as np
+from numpy.typing import NDArray
 from tqdm import tqdm
 
 from jadsumo.control.controller import JADController
@@ -42,27 +40,12 @@ from jadsumo.scenario.schema import Scenario
 from jadsumo.sim.network import ABV_ID, NetworkFiles, loop_chainages, loop_ids
 from jadsumo.sim.platoon import Platoon, sync_errors
 from jadsumo.sim.recorder import Recorder
+from jadsumo.sim.stats import RunStats, Timings
 from jadsumo.sim.sumo import SumoSession
 from jadsumo.truth.drivers import driver_schedule
 from jadsumo.truth.kernel import advance_platoon, idm_step_accel, kernel_driver
 from jadsumo.truth.loops import LoopMeasurement, LoopMeter
 from jadsumo.truth.road import grade
-
-
-@dataclass
-class Timings:
-    """Wall time [s] spent in each part of the loop."""
-
-    sumo_step: float = 0.0
-    model: float = 0.0
-    set_speed: float = 0.0
-    bookkeeping: float = 0.0
-    sample: float = 0.0  # trajectories, loops and estimation
-    loops: float = 0.0  # the per-step loop measurement (jadsumo.truth.loops)
-    estimation: float = 0.0  # of which the estimator
-
-    def as_dict(self) -> dict[str, float]:
-        return {k: round(v, 4) for k, v in dataclasses.asdict(self).items()}
 
 
 class SimHooks(Protocol):
@@ -79,19 +62,6 @@ class SimHooks(Protocol):
         jad: JADController | None,
     ) -> None: ...
     def on_end(self, sim: SumoSession, t_s: float) -> None: ...
-
-
-@dataclass
-class RunStats:
-    """Counters the run reports in ``metrics.json``."""
-
-    collisions: int = 0  # vehicle-steps with a negative bumper-to-bumper gap
-    sumo_collisions: int = 0  # SUMO's own collision count (overlaps)
-    safety_clips: int = 0  # vehicle-steps where the truth model's safety clip bound
-    vehicle_steps: int = 0
-    max_sync_error_m: float = 0.0  # mirror vs SUMO, checked every detector period
-    max_sync_error_mps: float = 0.0
-    speed_commands: int = 0
 
 
 def simulate(
@@ -123,8 +93,8 @@ def simulate(
         hooks: called at the start, when the AbV enters, every loop period and at the end
             (the replay in sumo-gui draws the view with them); they must not change traffic.
     """
-    dt = scenario.driver.step_s
-    n_steps = round(scenario.duration_s / dt)
+    dt = scenario.sumo_step_s
+    n_steps = round(scenario.duration_s / dt)  # SUMO steps
     bar = tqdm(
         total=n_steps, unit="step", disable=not progress or None, delay=2.0, mininterval=0.5,
         desc=scenario.name, leave=False,
@@ -150,8 +120,10 @@ def simulate(
 class CoSimulation:
     """The state of one run inside its SUMO session, with one method per task of a step.
 
-    :meth:`step` is the step k -> k+1 (t = k·Δt_vt); the periodic tasks fire on exact
-    multiples of k. Build it after ``hooks.on_start``; :func:`simulate` drives it.
+    :meth:`step` is SUMO's step k -> k+1 (t = k·Δt_SUMO), made of ``sub`` = Δt_SUMO/Δt_vt
+    truth steps; the periodic tasks fire on exact multiples of k, the control step on
+    multiples of the truth step's counter. Build it after ``hooks.on_start``;
+    :func:`simulate` drives it.
     """
 
     def __init__(
@@ -169,10 +141,12 @@ class CoSimulation:
         self.scenario, self.sim, self.sumo_drives = scenario, sim, sumo_drives
         self.estimation, self.jad, self.hooks = estimation, jad, hooks
         self.dt = dt = scenario.driver.step_s
-        self.every_traj = round(scenario.output.trajectory_period_s / dt)
-        self.every_det = round(scenario.detectors.period_s / dt)
+        self.dt_sumo = dts = scenario.sumo_step_s
+        self.sub = round(dts / dt)  # truth steps per SUMO step (1: full-step mode)
+        self.every_traj = round(scenario.output.trajectory_period_s / dts)
+        self.every_det = round(scenario.detectors.period_s / dts)
         self.every_sync = self.every_det  # compare the mirror with SUMO's once per loop period
-        self.every_ctrl = round(scenario.jad.control_step_s / dt)
+        self.every_ctrl = round(scenario.jad.control_step_s / dt)  # in truth steps
         self.changes = driver_schedule(scenario)  # [(first step, params)]; the [driver] changes
         self.kdriver = kernel_driver(self.changes.pop(0)[1])
         self.geom = geom = files.geometry
@@ -194,15 +168,20 @@ class CoSimulation:
         self.mode = "free"
 
     def step(self, k: int) -> None:
-        """The step from t = k·Δt_vt to (k + 1)·Δt_vt and the tasks due at its end."""
+        """SUMO's step from t = k·Δt_SUMO to (k + 1)·Δt_SUMO and the tasks due at its end."""
         t0 = clock()
-        if self.changes and k == self.changes[0][0]:
-            self.kdriver = kernel_driver(self.changes.pop(0)[1])
-        t2 = self.truth_step(k, t0) if self.plat.ids and not self.sumo_drives else t0
+        if not (self.plat.ids and not self.sumo_drives):
+            self.driver_changes((k + 1) * self.sub - 1)
+            t2 = t0
+        elif self.sub == 1:
+            self.driver_changes(k)
+            t2 = self.truth_step(k, t0)
+        else:
+            t2 = self.sub_steps(k, t0)
         self.sim.step()
         t3 = clock()
         self.tm.sumo_step += t3 - t2
-        t_now = (k + 1) * self.dt
+        t_now = (k + 1) * self.dt_sumo
         self.arrivals_and_departures(t_now)
         t4 = clock()
         self.tm.bookkeeping += t4 - t3
@@ -218,9 +197,68 @@ class CoSimulation:
         if self.hooks is not None:
             self.hooks.on_step(self.sim, t_now)
 
+    def driver_changes(self, k: int) -> None:
+        """The ``[driver]`` changes due by truth step k take effect."""
+        while self.changes and self.changes[0][0] <= k:
+            self.kdriver = kernel_driver(self.changes.pop(0)[1])
+
     def truth_step(self, k: int, t0: float) -> float:
-        """The truth model moves the platoon (the AbV by its command, if it has one), the speeds
-        go to SUMO, the loops measure the move; returns the wall time at the end."""
+        """Full-step mode: the truth model moves the platoon, the speeds go to SUMO, the loops
+        measure the move; returns the wall time at the end."""
+        plat = self.plat
+        n = len(plat.ids)
+        v_new, idx, n_changed = self.advance(k)
+        if plat.n_fresh:
+            self.sim.take_control(plat.ids[n - plat.n_fresh :])
+            plat.n_fresh = 0
+        t1 = clock()
+        self.sim.set_speeds(plat.ids, idx[:n_changed], v_new)
+        self.stats.speed_commands += n_changed
+        plat.v = v_new
+        t2 = clock()
+        self.meter.step(plat.pos, v_new, self.dt)
+        t2b = clock()
+        self.tm.model += t1 - t0
+        self.tm.set_speed += t2 - t1
+        self.tm.loops += t2b - t2
+        return t2b
+
+    def sub_steps(self, k: int, t0: float) -> float:
+        """Sub-stepped mode: the truth moves the platoon ``sub`` truth steps (the loops measure
+        each), then every vehicle is sent the one speed whose SUMO update, p + v·Δt_SUMO (Euler,
+        speed mode 32), lands on the truth's position from SUMO's own; returns the wall time."""
+        plat, loops = self.plat, 0.0
+        for m in range(self.sub):
+            kt = k * self.sub + m
+            self.driver_changes(kt)
+            plat.v = self.advance(kt)[0]
+            t_l = clock()
+            self.meter.step(plat.pos, plat.v, self.dt)
+            loops += clock() - t_l
+        n = len(plat.ids)
+        # >= 0: a negative speed would hand the vehicle back to SUMO (round-off at standstill)
+        v_sumo = np.maximum((plat.pos - plat.sumo_pos) / self.dt_sumo, 0.0)
+        send = v_sumo != plat.v_sumo
+        if plat.n_fresh:
+            self.sim.take_control(plat.ids[n - plat.n_fresh :])
+            send[n - plat.n_fresh :] = True
+            plat.n_fresh = 0
+        idx = np.flatnonzero(send)
+        t1 = clock()
+        self.sim.set_speeds(plat.ids, idx, v_sumo)
+        self.stats.speed_commands += idx.size
+        plat.sumo_pos = plat.sumo_pos + v_sumo * self.dt_sumo  # what SUMO's step will do
+        plat.v_sumo = v_sumo
+        t2 = clock()
+        self.tm.model += t1 - t0 - loops
+        self.tm.loops += loops
+        self.tm.set_speed += t2 - t1
+        return t2
+
+    def advance(self, k: int) -> tuple[FloatArray, NDArray[np.intp], int]:
+        """The truth's step k -> k + 1 at Δt_vt (the AbV by its command, if it has one): the
+        kernel moves the positions and adds the fuel in place; returns the new speeds and the
+        indices of the changed ones (``idx[:n_changed]``)."""
         plat, dt = self.plat, self.dt
         n = len(plat.ids)
         v_old = plat.v
@@ -238,20 +276,7 @@ class CoSimulation:
         if self.jad is not None and abv_i >= 0 and k % self.every_ctrl == 0:
             v_rec = np.nan if self.abv_a is None else v_new[abv_i]
             self.jad.record(k * dt, self.x_abv, v_old[abv_i], v_rec, self.mode)
-        if plat.n_fresh:
-            self.sim.take_control(plat.ids[n - plat.n_fresh :])
-            plat.n_fresh = 0
-        t1 = clock()
-        self.sim.set_speeds(plat.ids, idx[:n_changed], v_new)
-        self.stats.speed_commands += n_changed
-        plat.v = v_new
-        t2 = clock()
-        self.meter.step(plat.pos, v_new, dt)
-        t2b = clock()
-        self.tm.model += t1 - t0
-        self.tm.set_speed += t2 - t1
-        self.tm.loops += t2b - t2
-        return t2b
+        return v_new, idx, n_changed
 
     def abv_command(self, k: int, v: FloatArray) -> tuple[int, float]:
         """The AbV's index (-1: no controlled AbV on the road) and its commanded acceleration
@@ -296,14 +321,18 @@ class CoSimulation:
         plat, stats = self.plat, self.stats
         pos_sumo = self.sim.lane_positions(plat.ids)
         v_sumo = self.sim.speeds(plat.ids)
+        sub = self.sub > 1 and not self.sumo_drives
         if not self.sumo_drives:
-            err, err_v = sync_errors(plat, pos_sumo, v_sumo, t_now)
+            err, err_v = sync_errors(plat, pos_sumo, v_sumo, t_now, sent=sub)
             stats.max_sync_error_m = max(stats.max_sync_error_m, err)
             stats.max_sync_error_mps = max(stats.max_sync_error_mps, err_v)
+        if sub:  # the truth stays the sub-stepped one; SUMO's own position sets the next speeds
+            plat.sumo_pos = pos_sumo
+            return
         plat.pos = pos_sumo
         plat.v = v_sumo
         if self.sumo_drives:  # SUMO moved them: measure the loops on its step
-            self.meter.step(plat.pos, plat.v, self.dt)
+            self.meter.step(plat.pos, plat.v, self.dt_sumo)
 
     def loop_period(self, t_now: float) -> None:
         """End of a loop period: the loops' reading through the measurement model to the

@@ -22,6 +22,10 @@ class Platoon:
     accel: FloatArray = field(default_factory=lambda: np.empty(0))  # over the last step
     fuel: FloatArray = field(default_factory=lambda: np.empty(0))  # VT-Micro so far [ml]
     n_fresh: int = 0  # vehicles at the back not yet under external control
+    # sub-stepped mode only (SUMO's step > the truth's): SUMO's own position and the speed it
+    # was last sent, which differ from the truth's pos and v between and at SUMO steps
+    sumo_pos: FloatArray = field(default_factory=lambda: np.empty(0))
+    v_sumo: FloatArray = field(default_factory=lambda: np.empty(0))
 
     def drop_front(self, arrived: tuple[str, ...]) -> dict[str, float]:
         """Remove the arrived vehicles; returns their accumulated fuel [ml]."""
@@ -29,8 +33,9 @@ class Platoon:
         keep = np.array([i not in gone for i in self.ids])
         fuel = {v: float(f) for v, f, kp in zip(self.ids, self.fuel, keep, strict=True) if not kp}
         self.ids = [i for i in self.ids if i not in gone]
-        self.pos, self.v, self.gc, self.accel, self.fuel = (
-            a[keep] for a in (self.pos, self.v, self.gc, self.accel, self.fuel)
+        self.pos, self.v, self.gc, self.accel, self.fuel, self.sumo_pos, self.v_sumo = (
+            a[keep]
+            for a in (self.pos, self.v, self.gc, self.accel, self.fuel, self.sumo_pos, self.v_sumo)
         )
         self.n_fresh = min(self.n_fresh, len(self.ids))
         return fuel
@@ -43,6 +48,8 @@ class Platoon:
         self.gc = np.concatenate((self.gc, gc[order]))
         self.accel = np.concatenate((self.accel, np.zeros(len(ids))))
         self.fuel = np.concatenate((self.fuel, np.zeros(len(ids))))
+        self.sumo_pos = np.concatenate((self.sumo_pos, pos[order]))
+        self.v_sumo = np.concatenate((self.v_sumo, v[order]))
         self.n_fresh += len(ids)
 
 
@@ -59,13 +66,15 @@ class SyncError(RuntimeError):
 
 
 def sync_errors(
-    plat: Platoon, pos_sumo: FloatArray, v_sumo: FloatArray, t_s: float
+    plat: Platoon, pos_sumo: FloatArray, v_sumo: FloatArray, t_s: float, *, sent: bool = False
 ) -> tuple[float, float]:
     """The largest |position| [m] and |speed| [m/s] differences between SUMO's state and the
     mirror; raises :class:`SyncError` naming the vehicle and the time when either is above
-    :data:`SYNC_TOLERANCE_M` / :data:`SYNC_TOLERANCE_MPS`."""
+    :data:`SYNC_TOLERANCE_M` / :data:`SYNC_TOLERANCE_MPS`. SUMO's positions are compared with
+    the truth's (``plat.pos``); its speeds with the truth's (``plat.v``), or with ``sent``, the
+    speeds it was sent (``plat.v_sumo``: sub-stepped, SUMO moves at the step's mean speed)."""
     dp = np.abs(pos_sumo - plat.pos)
-    dv = np.abs(v_sumo - plat.v)
+    dv = np.abs(v_sumo - (plat.v_sumo if sent else plat.v))
     for diff, tol, what, unit in ((dp, SYNC_TOLERANCE_M, "position", "m"),
                                   (dv, SYNC_TOLERANCE_MPS, "speed", "m/s")):  # fmt: skip
         over = np.flatnonzero(~(diff <= tol))  # NaN counts as over

@@ -64,7 +64,7 @@ def sumo_command(
         "--additional-files",
         str(loops),
         "--step-length",
-        f"{scenario.driver.step_s:g}",
+        f"{scenario.sumo_step_s:g}",
         "--begin",
         "0",
         "--end",
