@@ -554,7 +554,9 @@ def test_config_noise_matrices() -> None:
     np.testing.assert_array_equal(np.delete(r_occ, 21 + 3), np.delete(r, 21 + 3))
     assert cfg.observation == "period-mean"
     # the scenario's fields are validated with the scenario, the two others here
-    with pytest.raises(ScenarioError, match=r"estimation\.flow_sd_veh_h = 0\.0: must be > 0"):
+    with pytest.raises(
+        ScenarioError, match=r"estimation\.flow_sd_veh_h = 0\.0: must be in \(0, 3600\]"
+    ):
         Scenario().replace({"estimation.flow_sd_veh_h": 0.0})
     with pytest.raises(ScenarioError, match=r"estimation\.v_fr_walk_sd_mps = -0\.1"):
         Scenario().replace({"estimation.v_fr_walk_sd_mps": -0.1})
