@@ -120,7 +120,7 @@ def test_estimate_cli(run: Path, tmp_path: Path, capsys: pytest.CaptureFixture[s
     assert main(["estimate", str(tmp_path / "missing")]) == 2
     assert "not a directory" in capsys.readouterr().err
     assert main(["estimate", str(run), "--set", "estimation.flow_sd_veh_h=-3"]) == 2
-    assert "estimation.flow_sd_veh_h = -3.0: must be > 0" in capsys.readouterr().err
+    assert "estimation.flow_sd_veh_h = -3.0: must be in (0, 3600]" in capsys.readouterr().err
     assert main(["plot", str(run)]) == 0
     assert (run / "densities.png").is_file() and (run / "parameters.png").is_file()
 
