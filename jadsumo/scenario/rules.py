@@ -7,11 +7,22 @@ from __future__ import annotations
 
 import math
 import typing
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from jadsumo.scenario.errors import ScenarioError
 
-__all__ = ["SUMO_TIME_RESOLUTION_S", "fail", "is_multiple", "multiple", "nonneg", "positive"]
+if TYPE_CHECKING:
+    from jadsumo.scenario.schema import Scenario
+
+__all__ = [
+    "SUMO_TIME_RESOLUTION_S",
+    "fail",
+    "is_multiple",
+    "multiple",
+    "nonneg",
+    "on_sumo_step",
+    "positive",
+]
 
 SUMO_TIME_RESOLUTION_S = 0.001
 """SUMO counts time in whole milliseconds: its step must be a multiple of this."""
@@ -46,3 +57,8 @@ def multiple(path: str, value: float, step_path: str, step: float) -> None:
     """``value`` a positive whole multiple of the field ``step_path`` = ``step``."""
     if not is_multiple(value, step):
         fail(path, value, f"must be a positive integer multiple of {step_path} = {step:g}")
+
+
+def on_sumo_step(path: str, value: float, s: Scenario) -> None:
+    """``value`` a whole number of SUMO steps (``driver.step_s`` when ``sumo.step_s`` is 0)."""
+    multiple(path, value, "sumo.step_s" if s.sumo.step_s else "driver.step_s", s.sumo_step_s)

@@ -15,11 +15,11 @@ Edge units (veh/km, veh/h, percent) live only in field names that say so; the he
 from __future__ import annotations
 
 import dataclasses
-import math
 import typing
 from dataclasses import dataclass, field
-from typing import Any, Literal, get_args, get_origin
+from typing import Any, Literal
 
+from jadsumo.scenario.coerce import coerce_value
 from jadsumo.scenario.errors import ScenarioError
 from jadsumo.scenario.validation import validate
 
@@ -285,46 +285,6 @@ def set_dotted(data: dict[str, Any], key: str, value: Any) -> None:
     data.setdefault(section, {})[name] = value
 
 
-def _coerce(path: str, value: Any, tp: Any) -> Any:
-    origin = get_origin(tp)
-    if origin is Literal:
-        allowed = get_args(tp)
-        if value not in allowed:
-            choices = ", ".join(repr(a) for a in allowed)
-            if not isinstance(value, str) and all(isinstance(a, str) for a in allowed):
-                hint = str(value).lower() if str(value).lower() in allowed else allowed[0]
-                raise ScenarioError(  # e.g. nan, inf or true read as TOML values, not names
-                    f"{path}: expected one of {choices} (a string), got the "
-                    f"{type(value).__name__} {value!r}; quote it, e.g. {path}='{hint}'"
-                )
-            raise ScenarioError(f"{path}: {value!r} is not allowed; choose one of {choices}")
-        return value
-    if origin is tuple:
-        (inner, _) = get_args(tp)
-        if not isinstance(value, list | tuple):
-            raise ScenarioError(f"{path}: expected a list of numbers, got {value!r}")
-        return tuple(_coerce(f"{path}[{i}]", v, inner) for i, v in enumerate(value))
-    if tp is bool:
-        if not isinstance(value, bool):
-            raise ScenarioError(f"{path}: expected true or false, got {value!r}")
-        return value
-    if tp is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ScenarioError(f"{path}: expected an integer, got {value!r}")
-        return value
-    if tp is float:
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            raise ScenarioError(f"{path}: expected a number, got {value!r}")
-        if not math.isfinite(value):
-            raise ScenarioError(f"{path}: expected a finite number, got {value!r}")
-        return float(value)
-    if tp is str:
-        if not isinstance(value, str):
-            raise ScenarioError(f"{path}: expected a string, got {value!r}")
-        return value
-    raise TypeError(f"unsupported field type {tp!r} at {path}")  # pragma: no cover
-
-
 def _build_section(name: str, cls: type, data: Any) -> Any:
     if not isinstance(data, dict):
         raise ScenarioError(f"[{name}]: expected a table, got {data!r}")
@@ -335,7 +295,7 @@ def _build_section(name: str, cls: type, data: Any) -> Any:
         raise ScenarioError(
             f"{name}.{unknown[0]}: unknown field; allowed in [{name}]: {', '.join(allowed)}"
         )
-    kwargs = {k: _coerce(f"{name}.{k}", v, hints[k]) for k, v in data.items()}
+    kwargs = {k: coerce_value(f"{name}.{k}", v, hints[k]) for k, v in data.items()}
     return cls(**kwargs)
 
 
@@ -350,7 +310,7 @@ def build_scenario(data: dict[str, Any]) -> Scenario:
     kwargs: dict[str, Any] = {}
     for key in TOP_LEVEL:
         if key in data:
-            kwargs[key] = _coerce(key, data[key], hints[key])
+            kwargs[key] = coerce_value(key, data[key], hints[key])
     for name, cls in SECTIONS.items():
         if name in data:
             kwargs[name] = _build_section(name, cls, data[name])

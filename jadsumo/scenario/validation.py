@@ -16,7 +16,6 @@ Units are those of the field names (SI unless a name says veh/km, veh/h or perce
 
 from __future__ import annotations
 
-import math
 import re
 from typing import TYPE_CHECKING
 
@@ -26,7 +25,14 @@ from jadsumo.scenario.rules import (
     is_multiple,
     multiple,
     nonneg,
+    on_sumo_step,
     positive,
+)
+from jadsumo.scenario.validation_models import (
+    validate_ctm,
+    validate_estimation,
+    validate_jad,
+    validate_output,
 )
 
 if TYPE_CHECKING:
@@ -38,11 +44,6 @@ __all__ = ["validate"]
 _NAME_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*")
 MAX_NAME_CHARS = 120
 """The longest name: a directory's, whose temporary sibling ``.<name>.tmp-<pid>`` must fit."""
-
-
-def _on_sumo_step(path: str, value: float, s: Scenario) -> None:
-    """``value`` a whole number of SUMO steps (``driver.step_s`` when ``sumo.step_s`` is 0)."""
-    multiple(path, value, "sumo.step_s" if s.sumo.step_s else "driver.step_s", s.sumo_step_s)
 
 
 def _validate_driver_changes(s: Scenario) -> None:
@@ -90,10 +91,10 @@ def validate(s: Scenario) -> None:
     _validate_sumo(s)
     _validate_detectors(s)
     _validate_loop_fault(s)
-    _validate_ctm(s)
-    _validate_estimation(s)
-    _validate_jad(s)
-    _validate_output(s)
+    validate_ctm(s)
+    validate_estimation(s)
+    validate_jad(s)
+    validate_output(s)
 
 
 def _validate_top_level(s: Scenario) -> None:
@@ -187,7 +188,7 @@ def _validate_sumo(s: Scenario) -> None:
             f"must be 0 (= driver.step_s) or a whole multiple of driver.step_s = {dt:g} and of "
             f"{SUMO_TIME_RESOLUTION_S:g} s (SUMO's time resolution) in (0, 1]",
         )
-    _on_sumo_step("duration_s", s.duration_s, s)
+    on_sumo_step("duration_s", s.duration_s, s)
 
 
 def _validate_detectors(s: Scenario) -> None:
@@ -202,7 +203,7 @@ def _validate_detectors(s: Scenario) -> None:
             f"must divide road.length_m = {r.length_m:g} into whole intervals",
         )
     positive("detectors.period_s", det.period_s, s.duration_s)
-    _on_sumo_step("detectors.period_s", det.period_s, s)
+    on_sumo_step("detectors.period_s", det.period_s, s)
     multiple("detectors.period_s", det.period_s, "ctm.step_s", s.ctm.step_s)
     nonneg("detectors.flow_noise_sd_veh_h", det.flow_noise_sd_veh_h, 3600.0)
     nonneg("detectors.occupancy_noise_sd_pct", det.occupancy_noise_sd_pct, 100.0)
@@ -238,123 +239,4 @@ def _validate_loop_fault(s: Scenario) -> None:
             det.fault_until_s,
             f"need 0 <= detectors.fault_from_s ({det.fault_from_s:g}) < fault_until_s <= "
             f"duration_s ({s.duration_s:g})",
-        )
-
-
-def _validate_ctm(s: Scenario) -> None:
-    """``[ctm]``'s grid: cells tiling the road with the loops on cell boundaries, a step of at
-    most the loop period on the truth step, the sag cells from a cell boundary, the jam
-    density. (The FD's initial values are checked against ``[estimation]``'s bounds.)"""
-    r, det, c = s.road, s.detectors, s.ctm
-    positive("ctm.cell_m", c.cell_m, r.length_m)
-    if not is_multiple(r.length_m, c.cell_m):
-        fail("ctm.cell_m", c.cell_m, f"cells must tile road.length_m = {r.length_m:g} exactly")
-    # loops sit on cell boundaries
-    multiple("detectors.spacing_m", det.spacing_m, "ctm.cell_m", c.cell_m)
-    positive("ctm.step_s", c.step_s, det.period_s)
-    _on_sumo_step("ctm.step_s", c.step_s, s)
-    if not 0.0 <= c.sag_cells_from_m < r.length_m or not (
-        c.sag_cells_from_m == 0.0 or is_multiple(c.sag_cells_from_m, c.cell_m)
-    ):
-        fail(
-            "ctm.sag_cells_from_m",
-            c.sag_cells_from_m,
-            f"must be a cell boundary (multiple of ctm.cell_m = {c.cell_m:g}) inside the road",
-        )
-    positive("ctm.rho_jam_veh_km", c.rho_jam_veh_km, 500.0)
-
-
-def _validate_estimation(s: Scenario) -> None:
-    """``[estimation]``: the parameter bounds (the free-flow speed's keeping the CFL
-    condition ``v_fr·ctm.step_s <= ctm.cell_m``), the CTM's initial FD values inside them,
-    and positive noise levels."""
-    c, e = s.ctm, s.estimation
-    v_hi = c.cell_m / c.step_s
-    if e.v_fr_max_mps > v_hi + 1e-9:
-        fail(
-            "estimation.v_fr_max_mps",
-            e.v_fr_max_mps,
-            f"must be <= ctm.cell_m/ctm.step_s = {v_hi:.4g} m/s (CFL condition)",
-        )
-    if not 0.0 < e.v_fr_min_mps < e.v_fr_max_mps:
-        fail(
-            "estimation.v_fr_min_mps",
-            e.v_fr_min_mps,
-            f"must be in (0, estimation.v_fr_max_mps = {e.v_fr_max_mps:g})",
-        )
-    if not e.v_fr_min_mps <= c.v_fr_mps <= e.v_fr_max_mps:
-        fail(
-            "ctm.v_fr_mps",
-            c.v_fr_mps,
-            f"must be in [estimation.v_fr_min_mps, estimation.v_fr_max_mps] = "
-            f"[{e.v_fr_min_mps:g}, {e.v_fr_max_mps:g}] (CFL: v_fr*ctm.step_s <= ctm.cell_m)",
-        )
-    if not 0.0 < e.rho_cr_min_veh_km < e.rho_cr_max_veh_km < c.rho_jam_veh_km:
-        fail(
-            "estimation.rho_cr_max_veh_km",
-            e.rho_cr_max_veh_km,
-            f"need 0 < rho_cr_min_veh_km ({e.rho_cr_min_veh_km:g}) < rho_cr_max_veh_km < "
-            f"ctm.rho_jam_veh_km ({c.rho_jam_veh_km:g})",
-        )
-    for name in ("rho_cr_nor_veh_km", "rho_cr_sag_veh_km"):
-        v = getattr(c, name)
-        if not e.rho_cr_min_veh_km <= v <= e.rho_cr_max_veh_km:
-            fail(
-                f"ctm.{name}",
-                v,
-                f"must be in [estimation.rho_cr_min_veh_km, estimation.rho_cr_max_veh_km] = "
-                f"[{e.rho_cr_min_veh_km:g}, {e.rho_cr_max_veh_km:g}]",
-            )
-    # noise levels up to their quantity's scale (a larger sd means nothing and overflows)
-    upper = {
-        "flow_sd_veh_h": 3600.0,
-        "occupancy_sd_pct": 100.0,
-        "density_process_sd_veh_km": c.rho_jam_veh_km,
-        "v_fr_walk_sd_mps": 10.0,
-        "rho_cr_walk_sd_veh_km": c.rho_jam_veh_km,
-        "density_init_sd_veh_km": c.rho_jam_veh_km,
-        "v_fr_init_sd_mps": 10.0,
-        "rho_cr_init_sd_veh_km": c.rho_jam_veh_km,
-    }
-    for name, hi in upper.items():
-        positive(f"estimation.{name}", getattr(e, name), hi)
-
-
-def _validate_jad(s: Scenario) -> None:
-    """``[jad]``: the AbV's departure inside the run, the jam section before the end point on
-    the road, the slow-in limits, a control step on the truth step, an AbV to control."""
-    j = s.jad
-    if not 0.0 <= j.abv_depart_s < (s.duration_s if j.abv else math.inf):
-        fail("jad.abv_depart_s", j.abv_depart_s, f"must be in [0, duration_s = {s.duration_s:g})")
-    if not 0.0 <= j.p_jst_m < j.p_jen_m:
-        fail("jad.p_jst_m", j.p_jst_m, f"must be in [0, jad.p_jen_m = {j.p_jen_m:g})")
-    if not j.p_jen_m < j.p_ep_m < s.road.length_m:
-        fail(
-            "jad.p_ep_m",
-            j.p_ep_m,
-            f"must be in (jad.p_jen_m = {j.p_jen_m:g}, road.length_m = {s.road.length_m:g})",
-        )
-    if not -10.0 <= j.a_si_min_mps2 < 0.0:
-        fail("jad.a_si_min_mps2", j.a_si_min_mps2, "must be in [-10, 0)")
-    positive("jad.a_si_max_mps2", j.a_si_max_mps2, 10.0)
-    positive("jad.v_si_min_mps", j.v_si_min_mps, s.driver.v_des_mps)
-    positive("jad.control_step_s", j.control_step_s, s.detectors.period_s)
-    _on_sumo_step("jad.control_step_s", j.control_step_s, s)
-    if j.enabled and not j.abv:
-        fail("jad.enabled", True, "needs jad.abv = true (there is no vehicle to control)")
-    positive("jad.horizon_s", j.horizon_s, 86400.0)
-
-
-def _validate_output(s: Scenario) -> None:
-    """``[output]``: the trajectory period on the truth step, the ATT window inside the run."""
-    o = s.output
-    positive("output.trajectory_period_s", o.trajectory_period_s, s.duration_s)
-    _on_sumo_step("output.trajectory_period_s", o.trajectory_period_s, s)
-    w = o.att_window_s
-    if w and not (len(w) == 2 and 0.0 <= w[0] < w[1] <= s.duration_s):
-        fail(
-            "output.att_window_s",
-            list(w),
-            f"must be [] (automatic) or [t0, t1] with 0 <= t0 < t1 <= duration_s = "
-            f"{s.duration_s:g}",
         )
