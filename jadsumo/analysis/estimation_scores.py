@@ -9,6 +9,7 @@ import math
 import numpy as np
 import pandas as pd
 
+from jadsumo.control.forecast import JAM_SPEED_MPS
 from jadsumo.estimation.periodic import PeriodicEstimation
 from jadsumo.numeric import FloatArray
 
@@ -44,9 +45,6 @@ def cell_densities(
         counts = np.bincount(cell[lo:hi], minlength=n_cells)
         out[k] = counts / ((hi_s - lo_s) * cell_m)
     return out
-
-
-JAM_SPEED_MPS = 15.0  # a 60-s loop speed below this marks the loop as congested
 
 
 FREE_OCCUPANCY_PCT = 5.0  # loop periods below this occupancy count as free flow

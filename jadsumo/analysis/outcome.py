@@ -12,17 +12,20 @@ import numpy as np
 import pandas as pd
 from numpy.typing import ArrayLike
 
-from jadsumo.analysis.estimation_scores import JAM_SPEED_MPS
+from jadsumo.analysis.travel import abv_vehicle
 from jadsumo.analysis.twin import twin_comparison
+from jadsumo.control.forecast import JAM_SPEED_MPS
 from jadsumo.rundir import read_table
 from jadsumo.scenario.schema import Scenario
-from jadsumo.sim.network import ABV_ID
 
 Outcome: TypeAlias = Literal["proper", "under", "over"]
 """The control outcome of an AbV that engaged and had a jam to absorb (paper Fig. 1)."""
-RunOutcome: TypeAlias = Literal["proper", "under", "over", "not-engaged", "no-jam", "none"]
-"""A JAD run's ``outcome`` in ``metrics.json``: an :data:`Outcome`, or ``not-engaged`` (the
-controller never drove the AbV: no slow-in step), ``no-jam`` (in the twin the same vehicle never
+RunOutcome: TypeAlias = Literal[
+    "proper", "under", "over", "not-dispatched", "not-engaged", "no-jam", "none"
+]
+"""A JAD run's ``outcome`` in ``metrics.json``: an :data:`Outcome`, or ``not-dispatched`` (a
+trigger dispatch that never fired: no AbV), ``not-engaged`` (the controller never drove the
+AbV: no slow-in step), ``no-jam`` (in the twin the same vehicle never
 met a queue: its speed between p_jst and p_ep stayed above :data:`JAM_SPEED_MPS`; nothing to
 absorb), ``none`` (the AbV did not reach p_ep in one of the two runs). Only ``proper`` is a
 success."""
@@ -136,9 +139,9 @@ def _crossing_time(traj: pd.DataFrame, vehicle: str, x: float) -> float | None:
     return float(t[i] + (x - p[i]) / (p[i + 1] - p[i]) * (t[i + 1] - t[i]))
 
 
-def _min_speed(traj: pd.DataFrame, lo_m: float, hi_m: float) -> float | None:
-    """The AbV's lowest sampled speed [m/s] with its front in [lo_m, hi_m], or None."""
-    abv = traj[traj["vehicle"] == ABV_ID]
+def _min_speed(traj: pd.DataFrame, vehicle: str, lo_m: float, hi_m: float) -> float | None:
+    """``vehicle``'s lowest sampled speed [m/s] with its front in [lo_m, hi_m], or None."""
+    abv = traj[traj["vehicle"] == vehicle]
     on = abv[abv["pos_m"].between(lo_m, hi_m)]
     return float(on["speed_mps"].min()) if len(on) else None
 
@@ -187,12 +190,16 @@ def jad_metrics(scenario: Scenario, run: Path, twin: Path) -> dict[str, Any]:
     """
     j = scenario.jad
     cols = ["t_s", "vehicle", "pos_m", "speed_mps"]
-    traj_j = read_table(run / "trajectories.parquet", cols)
+    traj_j = read_table(run / "trajectories.parquet", [*cols, "is_abv"])
     traj_n = read_table(twin / "trajectories.parquet", cols)
-    t_true = _crossing_time(traj_n, ABV_ID, j.p_ep_m)
-    t_arr = _crossing_time(traj_j, ABV_ID, j.p_ep_m)
-    v_min = _min_speed(traj_j, j.p_jst_m, j.p_ep_m)
-    v_min_nj = _min_speed(traj_n, j.p_jst_m, j.p_ep_m)
+    vid = abv_vehicle(traj_j)
+    if vid is None:  # a trigger that never fired: nothing was dispatched
+        return {"outcome": "not-dispatched", "controller_engaged": False, "abv_vehicle": None,
+                **twin_comparison(scenario, run, twin)}  # fmt: skip
+    t_true = _crossing_time(traj_n, vid, j.p_ep_m)
+    t_arr = _crossing_time(traj_j, vid, j.p_ep_m)
+    v_min = _min_speed(traj_j, vid, j.p_jst_m, j.p_ep_m)
+    v_min_nj = _min_speed(traj_n, vid, j.p_jst_m, j.p_ep_m)
     pred = read_table(run / "predictions.parquet")
     before = pred[(pred["t_s"] <= (t_arr if t_arr is not None else np.inf))]["t_ep_s"].dropna()
     t_final = float(before.iloc[-1]) if len(before) else None
@@ -211,6 +218,7 @@ def jad_metrics(scenario: Scenario, run: Path, twin: Path) -> dict[str, Any]:
         crawled=v_min is not None and v_min < j.v_si_min_mps,
     )  # fmt: skip
     return {
+        "abv_vehicle": vid,
         "t_ep_true_s": t_true,
         "t_ep_final_s": t_final,
         "arrival_s": t_arr,

@@ -226,17 +226,31 @@ def travel_metrics(scenario: Scenario, travel: pd.DataFrame, traj: pd.DataFrame)
         "delay_total_veh_h": round(delay_all / VEH_S_PER_VEH_H, 6),
     }
     if scenario.jad.abv:
-        out.update(abv_metrics(travel, traj))
+        out.update(abv_metrics(travel, traj, vehicle=abv_vehicle(traj)))
     return out
 
 
-def abv_metrics(travel: pd.DataFrame, traj: pd.DataFrame, suffix: str = "") -> dict[str, Any]:
-    """The AbV's own ``abv_travel_time<suffix>_s``, ``abv_fuel<suffix>_ml`` (None unless it
-    left the road) and ``abv_stops<suffix>`` (:func:`jadsumo.analysis.travel.count_stops` on its
-    trajectory samples: the same sampling in a JAD run and its twin, which has no
-    ``abv.parquet``; None if it never entered)."""
-    row = travel[travel["vehicle"] == ABV_ID]
-    speeds = traj[traj["vehicle"] == ABV_ID].sort_values("t_s", kind="stable")["speed_mps"]
+def abv_vehicle(traj: pd.DataFrame) -> str | None:
+    """The AbV's vehicle id in a trajectory table (its ``is_abv`` rows), or None: the extra
+    vehicle ``abv`` of a fixed dispatch, the vehicle of the stream a trigger dispatch chose, or
+    none (no AbV, or a trigger that never fired; the twin of a trigger run has none)."""
+    if "is_abv" not in traj.columns:
+        return ABV_ID if (traj["vehicle"] == ABV_ID).any() else None
+    ids = traj.loc[traj["is_abv"].to_numpy(dtype=bool), "vehicle"].unique()
+    if len(ids) > 1:
+        raise ValueError(f"is_abv: {len(ids)} vehicles are marked as the AbV, expected one")
+    return str(ids[0]) if len(ids) else None
+
+
+def abv_metrics(
+    travel: pd.DataFrame, traj: pd.DataFrame, suffix: str = "", vehicle: str | None = ABV_ID
+) -> dict[str, Any]:
+    """The AbV's (``vehicle``'s) own ``abv_travel_time<suffix>_s``, ``abv_fuel<suffix>_ml``
+    (None unless it left the road) and ``abv_stops<suffix>``
+    (:func:`jadsumo.analysis.travel.count_stops` on its trajectory samples: the same sampling
+    in a JAD run and its twin, which has no ``abv.parquet``; None if it never entered)."""
+    row = travel[travel["vehicle"] == vehicle]
+    speeds = traj[traj["vehicle"] == vehicle].sort_values("t_s", kind="stable")["speed_mps"]
     tt = float(row["travel_time_s"].iloc[0]) if len(row) else math.nan
     fuel = float(row["fuel_ml"].iloc[0]) if len(row) else math.nan
     return {

@@ -9,6 +9,7 @@ from typing import Any
 
 from jadsumo.analysis.travel import (
     abv_metrics,
+    abv_vehicle,
     att_set,
     att_window,
     free_flow_travel_time,
@@ -29,7 +30,8 @@ def twin_comparison(scenario: Scenario, run: Path, twin: Path) -> dict[str, Any]
     ``delta_afc_ml`` = AFC_nj − AFC_j, ``delta_tts_veh_h`` = TTS_nj − TTS_j (= the delay
     difference over the set), ``delta_att_vehicles``, ``delta_att_window_s``;
     ``delta_delay_total_veh_h``: the difference of the road totals (every vehicle, those still
-    on the road at the end included); and the twin's AbV (``abv_*_nj``). Positive deltas =
+    on the road at the end included); and the twin's AbV (``abv_*_nj``: the JAD run's AbV, the
+    same vehicle uncontrolled). Positive deltas =
     JAD helped.
     """
     tj = read_table(run / "travel_times.parquet")
@@ -39,7 +41,7 @@ def twin_comparison(scenario: Scenario, run: Path, twin: Path) -> dict[str, Any]
     free_s = free_flow_travel_time(scenario)
     j, nj = travel_scores(tj, ids, free_s), travel_scores(tn, ids, free_s)
     cols = ["t_s", "vehicle", "pos_m", "speed_mps"]
-    trj = read_table(run / "trajectories.parquet", cols)
+    trj = read_table(run / "trajectories.parquet", [*cols, "is_abv"])
     trn = read_table(twin / "trajectories.parquet", cols)
     ends = (scenario.duration_s, scenario.road.length_m, scenario.driver.v_des_mps)
     delay_j = road_totals(tj, trj, *ends)[1]
@@ -55,5 +57,5 @@ def twin_comparison(scenario: Scenario, run: Path, twin: Path) -> dict[str, Any]
         "delta_att_vehicles": len(ids),
         "delta_att_window_s": list(window),
         "delta_delay_total_veh_h": (delay_nj - delay_j) / VEH_S_PER_VEH_H,
-        **abv_metrics(tn, trn, "_nj"),
+        **abv_metrics(tn, trn, "_nj", vehicle=abv_vehicle(trj)),
     }

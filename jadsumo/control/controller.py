@@ -9,9 +9,21 @@ start); afterwards its position is carried from period to period along the previ
 (the paper: only the AbV's initial position is given). Every control step Δt_c,
 :meth:`JADController.acceleration` applies eqs. 17-21. Until the first prediction the AbV drives by
 IDM+ (mode "free"); if the shadow does not reach p_ep within the horizon the JAD law's fallback
-applies (:attr:`JADController.fallback`) and the run's log says so. The law's parameters are
-the scenario's ``[jad]``; its desired speed is the one in force at the control step
-(:func:`jadsumo.truth.drivers.driver_at`: ``driver.v_des_mps``, or a later
+applies (:attr:`JADController.fallback`) and the run's log says so.
+
+Dispatch (``jad.dispatch``): ``fixed``, the AbV is the extra vehicle departing at
+``jad.abv_depart_s``; ``trigger``, the estimate chooses when. After every analysis until it
+fires, a shadow is launched at the entrance (p = 0) through the states predicted from the
+estimate; the trigger fires when the estimate shows a jam between p_jst and p_ep (a cell whose
+equilibrium speed is below :data:`~jadsumo.control.forecast.JAM_SPEED_MPS`), and that shadow
+reaches p_ep within the horizon delayed by at least ``jad.trigger_delay_s`` against free flow
+at the estimated v_fr, ``t_ep − t − p_ep/v_fr >= trigger_delay_s``: a vehicle entering now
+meets the jam on its way to p_ep, and the jam is predicted to clear within the horizon, so there
+is something to absorb and an end time to steer for. The clock then makes the first vehicle
+to enter the AbV (:attr:`JADController.dispatched_s`).
+
+The law's parameters are the scenario's ``[jad]``; its desired speed is the one in force at the
+control step (:func:`jadsumo.truth.drivers.driver_at`: ``driver.v_des_mps``, or a later
 ``driver.v_des_after_mps`` after a mid-run change such as rain).
 """
 
@@ -21,13 +33,15 @@ import logging
 import math
 from dataclasses import dataclass
 
+import numpy as np
 import pandas as pd
 
-from jadsumo.control.forecast import predict_states
+from jadsumo.control.forecast import JAM_SPEED_MPS, equilibrium_speed, predict_states
 from jadsumo.control.law import Fallback, Mode, abv_acceleration
 from jadsumo.control.shadow import ShadowResult
 from jadsumo.control.shadow import shadow_trajectory as walk_shadow
 from jadsumo.estimation.periodic import PeriodicEstimation
+from jadsumo.numeric import FloatArray
 from jadsumo.scenario.schema import Scenario
 from jadsumo.truth.drivers import driver_at
 
@@ -61,11 +75,21 @@ class JADController:
         self.predictions: list[Prediction] = []
         self.abv_rows: list[tuple[float, float, float, float, str]] = []
         self.warnings: list[str] = []
+        # when the AbV was dispatched [s] (fixed: its departure), and the predicted delay of a
+        # vehicle entering at that time [s] (trigger only)
+        self.dispatched_s: float | None = (
+            self.jad.abv_depart_s if self.jad.dispatch == "fixed" else None
+        )
+        self.dispatch_delay_s: float | None = None
+        self.trigger_rows: list[tuple[float, float]] = []  # (t, predicted delay) until it fires
 
     def on_period(self, t_s: float, abv_pos_m: float | None) -> None:
         """Predict t_ep at the end of a period (after the analysis); ``abv_pos_m`` is the AbV's
         chainage if it is on the road, else None."""
         if self.finished:
+            return
+        if self.dispatched_s is None:
+            self._trigger(t_s)
             return
         if self.started and (abv_pos_m is None or abv_pos_m > self.jad.p_jen_m):
             self.finished = True  # slow-in is over (fast-out or gone): no more predictions
@@ -78,13 +102,14 @@ class JADController:
         else:
             assert self._last is not None and self._last.carried_m is not None
             shadow = self._last.carried_m
-        est = self.est.estimator
-        grid = self.est.grid
-        states = predict_states(
-            est.densities, est.theta, grid, self.est.last_inflow_vps, self.horizon_steps
-        )
         res = walk_shadow(
-            shadow, t_s, states, grid, est.theta, self.jad.p_ep_m, carry_s=self.period_s
+            shadow,
+            t_s,
+            self._states(),
+            self.est.grid,
+            self.est.estimator.theta,
+            self.jad.p_ep_m,
+            carry_s=self.period_s,
         )
         self._last = res
         if res.t_ep_s is not None:
@@ -100,6 +125,32 @@ class JADController:
             self.t_ep = None
         # else: the carried shadow has passed p_ep: keep the last t_ep
         self.predictions.append(Prediction(t_s, shadow, self.t_ep))
+
+    def _states(self) -> FloatArray:
+        """The CTM run ahead over the horizon from the current estimate."""
+        est = self.est.estimator
+        return predict_states(
+            est.densities, est.theta, self.est.grid, self.est.last_inflow_vps, self.horizon_steps
+        )
+
+    def _trigger(self, t_s: float) -> None:
+        """Fire the trigger dispatch if a vehicle entering now is predicted to be delayed by at
+        least ``jad.trigger_delay_s`` on its way to p_ep (see the module docstring)."""
+        est, grid = self.est.estimator, self.est.grid
+        theta = est.theta
+        lo, hi = np.searchsorted(grid.edges_m, [self.jad.p_jst_m, self.jad.p_ep_m], side="right")
+        v_now = equilibrium_speed(est.densities, theta, grid)[max(lo - 1, 0) : hi]
+        if not (v_now < JAM_SPEED_MPS).any():  # the estimate shows no jam on the way to p_ep
+            self.trigger_rows.append((t_s, math.nan))
+            return
+        res = walk_shadow(0.0, t_s, self._states(), grid, theta, self.jad.p_ep_m)
+        if res.t_ep_s is None:  # not through within the horizon: no end time to steer for
+            self.trigger_rows.append((t_s, math.nan))
+            return
+        delay = res.t_ep_s - t_s - self.jad.p_ep_m / float(theta[0])
+        self.trigger_rows.append((t_s, delay))
+        if delay >= self.jad.trigger_delay_s:
+            self.dispatched_s, self.dispatch_delay_s = t_s, delay
 
     def acceleration(
         self, t_s: float, pos_m: float, v_mps: float, a_des: float

@@ -17,6 +17,10 @@ from numpy.typing import ArrayLike
 from jadsumo.estimation.ctm import CTMGrid, ctm_step, wave_speed
 from jadsumo.numeric import FloatArray
 
+JAM_SPEED_MPS = 15.0
+"""A speed [m/s] below which traffic counts as jammed: a 60-s loop speed (estimation scores), a
+cell's equilibrium speed (the trigger dispatch), the twin AbV's lowest speed (outcome)."""
+
 
 def equilibrium_speed(rho: ArrayLike, theta: ArrayLike, grid: CTMGrid) -> FloatArray:
     """Equilibrium speed v_e,i = q(ρ_i)/ρ_i of each cell's triangular FD [m/s] (paper eq. 13).

@@ -212,7 +212,8 @@ def truth_key(s: Scenario) -> str:
 
     The twin of a JAD run is the same scenario with the controller off. Its traffic does not
     depend on the estimator, the CTM, the loops' noise and faults or the controller settings,
-    so those are reset to their defaults before hashing (the AbV and its departure stay).
+    so those are reset to their defaults before hashing (the AbV and its departure stay, the
+    departure only for a fixed dispatch, whose AbV is an extra vehicle).
     """
     data = _twin(s).to_dict()
     data.pop("name")
@@ -221,7 +222,11 @@ def truth_key(s: Scenario) -> str:
 
 def _twin(s: Scenario) -> Scenario:
     """The no-JAD twin of ``s``, with the truth-neutral sections reset (see truth_key)."""
-    jad = dataclasses.replace(JAD(), abv=s.jad.abv, abv_depart_s=s.jad.abv_depart_s, enabled=False)
+    j = s.jad  # a trigger dispatch adds no vehicle: its departure is not part of the truth
+    depart = j.abv_depart_s if j.extra_vehicle else JAD().abv_depart_s
+    jad = dataclasses.replace(
+        JAD(), abv=j.abv, dispatch=j.dispatch, abv_depart_s=depart, enabled=False
+    )
     twin = dataclasses.replace(
         s, ctm=CTM(), estimation=Estimation(), detectors=Detectors(), jad=jad, name=s.name
     )

@@ -32,7 +32,7 @@ from jadsumo.scenario.loading import load_scenario
 from jadsumo.scenario.rules import is_multiple
 from jadsumo.scenario.schema import Scenario
 from jadsumo.sim.clock import simulate
-from jadsumo.sim.network import ABV_ID, build_network
+from jadsumo.sim.network import build_network
 from jadsumo.sim.sumo import SumoSession, sumo_command
 
 VIEW = "View #0"
@@ -95,8 +95,8 @@ class GuiView:
         if ahead > 0:
             time.sleep(ahead)
 
-    def on_abv(self, sim: SumoSession) -> None:
-        self._gui(sim).trackVehicle(VIEW, ABV_ID)
+    def on_abv(self, sim: SumoSession, vehicle: str) -> None:
+        self._gui(sim).trackVehicle(VIEW, vehicle)
 
     def on_period(
         self,

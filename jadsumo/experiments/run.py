@@ -126,7 +126,7 @@ def _execute(scenario: Scenario, tmp: Path, progress: bool) -> dict[str, Any]:
     doc = scenario.to_dict()
     doc["provenance"] = provenance(command, tmp)
     write_toml(doc, tmp / "scenario.toml")
-    n_loaded = files.n_vehicles + (1 if scenario.jad.abv else 0)
+    n_loaded = files.n_vehicles + (1 if scenario.jad.extra_vehicle else 0)
     metrics: dict[str, Any] = {
         **travel_metrics(scenario, travel, traj),
         "n_vehicles": int(travel["arrive_s"].notna().sum()),  # that left the road
@@ -141,12 +141,25 @@ def _execute(scenario: Scenario, tmp: Path, progress: bool) -> dict[str, Any]:
         "max_sync_error_m": stats.max_sync_error_m,
         "max_sync_error_mps": stats.max_sync_error_mps,
         **est_metrics,
+        **({} if jad is None else dispatch_metrics(jad, rec.abv_id)),
         "jad_warnings": [] if jad is None else jad.warnings,
         "timings_s": timings.as_dict(),
         "wall_s": round(time.perf_counter() - wall0, 3),
     }
     write_json(metrics, tmp / "metrics.json")
     return metrics
+
+
+def dispatch_metrics(jad: JADController, abv_id: str | None) -> dict[str, Any]:
+    """How the AbV was dispatched: ``abv_vehicle`` (its id), ``abv_dispatch_s`` (fixed: its
+    scheduled departure; trigger: when the trigger fired, None if it never did) and
+    ``abv_dispatch_delay_s`` (trigger: the predicted delay to p_ep that fired it)."""
+    return {
+        "abv_vehicle": abv_id,
+        "abv_dispatch": jad.jad.dispatch,
+        "abv_dispatch_s": jad.dispatched_s,
+        "abv_dispatch_delay_s": jad.dispatch_delay_s,
+    }
 
 
 def check_detectors_match(scenario: Scenario, det: pd.DataFrame, run_dir: Path) -> None:

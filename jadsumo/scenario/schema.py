@@ -167,15 +167,21 @@ class Estimation:
 class JAD:
     """Jam-absorption driving (paper eqs. 13-21).
 
-    ``abv`` puts the absorbing vehicle on the road (departing at ``abv_depart_s``, driving by
-    IDM+ unless ``enabled``); ``enabled`` lets the controller drive it. A JAD run is paired with
-    its no-JAD twin (same scenario with ``enabled = false``) for the true absorbing end time.
-    The control law (:mod:`jadsumo.control.law`) takes this section itself as its parameters.
+    ``abv`` puts the absorbing vehicle on the road, driving by IDM+ unless ``enabled``;
+    ``enabled`` lets the controller drive it. ``dispatch`` says which vehicle it is: ``fixed``,
+    an extra vehicle departing at ``abv_depart_s``; ``trigger``, the first vehicle of the stream
+    to enter after the estimate predicts a jam that delays a vehicle entering now by at least
+    ``trigger_delay_s`` (:meth:`jadsumo.control.controller.JADController.on_period`). A JAD run
+    is paired with its no-JAD twin (same scenario with ``enabled = false``) for the true
+    absorbing end time. The control law (:mod:`jadsumo.control.law`) takes this section itself
+    as its parameters.
     """
 
     enabled: bool = False
     abv: bool = False
+    dispatch: Literal["fixed", "trigger"] = "fixed"
     abv_depart_s: float = 2400.0
+    trigger_delay_s: float = 30.0  # predicted delay [s] to p_ep that dispatches the AbV
     p_jst_m: float = 0.0
     p_jen_m: float = 8900.0
     p_ep_m: float = 9200.0
@@ -185,6 +191,11 @@ class JAD:
     control_step_s: float = 0.1
     horizon_s: float = 1800.0  # how far ahead the CTM is run for the shadow trajectory
     twin: bool = True  # also run the no-JAD twin (for t_ep_true, outcome, delta_att)
+
+    @property
+    def extra_vehicle(self) -> bool:
+        """Whether the AbV is an extra vehicle of the route file (``fixed`` dispatch)."""
+        return self.abv and self.dispatch == "fixed"
 
 
 @dataclass(frozen=True)

@@ -107,7 +107,7 @@ def validate_jad(s: Scenario) -> None:
     """``[jad]``: the AbV's departure inside the run, the jam section before the end point on
     the road, the slow-in limits, a control step on the truth step, an AbV to control."""
     j = s.jad
-    if not 0.0 <= j.abv_depart_s < (s.duration_s if j.abv else math.inf):
+    if not 0.0 <= j.abv_depart_s < (s.duration_s if j.extra_vehicle else math.inf):
         fail("jad.abv_depart_s", j.abv_depart_s, f"must be in [0, duration_s = {s.duration_s:g})")
     if not 0.0 <= j.p_jst_m < j.p_jen_m:
         fail("jad.p_jst_m", j.p_jst_m, f"must be in [0, jad.p_jen_m = {j.p_jen_m:g})")
@@ -126,6 +126,12 @@ def validate_jad(s: Scenario) -> None:
     if j.enabled and not j.abv:
         fail("jad.enabled", True, "needs jad.abv = true (there is no vehicle to control)")
     positive("jad.horizon_s", j.horizon_s, 86400.0)
+    if not 0.0 <= j.trigger_delay_s < j.horizon_s:
+        fail(
+            "jad.trigger_delay_s",
+            j.trigger_delay_s,
+            f"must be in [0, jad.horizon_s = {j.horizon_s:g})",
+        )
 
 
 def validate_output(s: Scenario) -> None:

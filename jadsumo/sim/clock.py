@@ -27,7 +27,6 @@ above round-off the run fails); insertions happen at SUMO steps.
 from __future__ import annotations
 
 from time import perf_counter as clock
-from typing import Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -37,7 +36,8 @@ from jadsumo.control.controller import JADController
 from jadsumo.estimation.periodic import PeriodicEstimation
 from jadsumo.numeric import FloatArray
 from jadsumo.scenario.schema import Scenario
-from jadsumo.sim.network import ABV_ID, NetworkFiles, loop_chainages, loop_ids
+from jadsumo.sim.hooks import SimHooks
+from jadsumo.sim.network import ABV_ID, ABV_RGBA, NetworkFiles, loop_chainages, loop_ids
 from jadsumo.sim.platoon import Platoon, sync_errors
 from jadsumo.sim.recorder import Recorder
 from jadsumo.sim.stats import RunStats, Timings
@@ -46,22 +46,6 @@ from jadsumo.truth.drivers import driver_schedule
 from jadsumo.truth.kernel import advance_platoon, idm_step_accel, kernel_driver
 from jadsumo.truth.loops import LoopMeasurement, LoopMeter
 from jadsumo.truth.road import grade
-
-
-class SimHooks(Protocol):
-    """Observers of a simulation (e.g. the sumo-gui view); they must not change the traffic."""
-
-    def on_start(self, sim: SumoSession) -> None: ...
-    def on_abv(self, sim: SumoSession) -> None: ...
-    def on_step(self, sim: SumoSession, t_s: float) -> None: ...
-    def on_period(
-        self,
-        sim: SumoSession,
-        t_s: float,
-        estimation: PeriodicEstimation | None,
-        jad: JADController | None,
-    ) -> None: ...
-    def on_end(self, sim: SumoSession, t_s: float) -> None: ...
 
 
 def simulate(
@@ -90,7 +74,8 @@ def simulate(
             at the end of the period.
         jad: the JAD controller: predicts after every analysis, commands the AbV every
             control step.
-        hooks: called at the start, when the AbV enters, every loop period and at the end
+        hooks: called at the start, when the AbV enters (with its id), every loop period and
+            at the end
             (the replay in sumo-gui draws the view with them); they must not change traffic.
     """
     dt = scenario.sumo_step_s
@@ -161,6 +146,9 @@ class CoSimulation:
         self.meter = LoopMeter(sim.loop_positions(self.det_ids), scenario.driver.length_m)
         self.stats, self.tm, self.plat = RunStats(), Timings(), Platoon()
         self.abv_on_road = False
+        # the AbV's SUMO id: the extra vehicle of a fixed dispatch, or (trigger dispatch) the
+        # first vehicle to enter after the controller's trigger fired
+        self.abv_id: str | None = ABV_ID if scenario.jad.extra_vehicle else None
         # the AbV's commanded acceleration (held over a control step), and its chainage and
         # mode at the last control step
         self.abv_a: float | None = None
@@ -285,7 +273,8 @@ class CoSimulation:
         if self.jad is None or not self.abv_on_road:
             return -1, np.nan
         plat = self.plat
-        i = plat.ids.index(ABV_ID)
+        assert self.abv_id is not None
+        i = plat.ids.index(self.abv_id)
         if k % self.every_ctrl == 0:
             self.x_abv = float(self.geom.to_chainage(plat.pos[i]))
             a_idm = idm_step_accel(
@@ -301,7 +290,7 @@ class CoSimulation:
         arrived = sim.arrived()
         if arrived:
             self.rec.arrivals(arrived, t_now, plat.drop_front(arrived))
-            if ABV_ID in arrived:
+            if self.abv_id in arrived:
                 self.abv_on_road = False
         departed = sim.departed()
         if departed:
@@ -309,10 +298,14 @@ class CoSimulation:
             g0 = np.interp(pos, self.table_lane, self.table_grade)
             plat.append(departed, pos, sim.speeds(departed), g0)
             self.rec.departures(departed, t_now)
-            if ABV_ID in departed:
+            if self.abv_id is None and self.jad is not None and self.jad.dispatched_s is not None:
+                self.abv_id = departed[0]  # trigger dispatch: the first to enter after it fired
+                self.rec.abv_id = self.abv_id
+                self.sim.set_color(self.abv_id, ABV_RGBA)
+            if self.abv_id in departed:
                 self.abv_on_road = True
                 if self.hooks is not None:
-                    self.hooks.on_abv(self.sim)
+                    self.hooks.on_abv(self.sim, self.abv_id)
         self.stats.sumo_collisions += sim.colliding_count()
 
     def synchronise(self, t_now: float) -> None:
@@ -347,7 +340,8 @@ class CoSimulation:
             if self.jad is not None:
                 x = None
                 if self.abv_on_road:
-                    x = float(self.geom.to_chainage(self.plat.pos[self.plat.ids.index(ABV_ID)]))
+                    i = self.plat.ids.index(str(self.abv_id))
+                    x = float(self.geom.to_chainage(self.plat.pos[i]))
                 self.jad.on_period(t_now, x)
             self.tm.estimation += clock() - t5
         if self.hooks is not None:

@@ -225,18 +225,20 @@ def demand_arrivals(scenario: Scenario) -> NDArray[np.float64]:
 ABV_ID = "abv"
 ABV_TYPE = "abv"
 ABV_COLOR = "0.6,0,0.8"  # purple, as the paper's Fig. 5
+ABV_RGBA = (153, 0, 204, 255)  # the same colour, for a vehicle of the stream made the AbV
 
 
 def write_routes(scenario: Scenario, out_dir: Path) -> tuple[Path, int]:
     """Vehicles at the stochastic arrival times, ``departSpeed="desired"``, plus the AbV (own
-    type and colour, same driver parameters) when ``jad.abv``; returns (path, n traffic)."""
+    type and colour, same driver parameters) when it is an extra vehicle (``jad.abv`` with
+    ``fixed`` dispatch); returns (path, n traffic)."""
     times = demand_arrivals(scenario)
     rows = [vtype_xml(scenario)]
-    if scenario.jad.abv:
+    if scenario.jad.extra_vehicle:
         rows.append(vtype_xml(scenario, ABV_TYPE, ABV_COLOR))
     rows.append(f'    <route id="r" edges="{EDGE_ID}"/>')
     vehicles = [(float(t), f"v{k:05d}", CAR_TYPE) for k, t in enumerate(times)]
-    if scenario.jad.abv:
+    if scenario.jad.extra_vehicle:
         # departures must be sorted; the AbV goes after traffic scheduled at the same time
         vehicles.append((scenario.jad.abv_depart_s, ABV_ID, ABV_TYPE))
         vehicles.sort(key=lambda r: (round(r[0], 2), r[2] == ABV_TYPE))

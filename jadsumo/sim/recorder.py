@@ -41,6 +41,8 @@ class Recorder:
         self.arrive_s: dict[str, float] = {}
         self.fuel_ml: dict[str, float] = {}  # VT-Micro over the whole trip, at arrival
         self.pending = 0
+        # the AbV's id (``is_abv`` of the trajectories); the clock sets it at a trigger dispatch
+        self.abv_id: str | None = ABV_ID if scenario.jad.extra_vehicle else None
 
     # -- collection (hot path: keep cheap) -------------------------------------------------
     def departures(self, ids: tuple[str, ...], t: float) -> None:
@@ -108,7 +110,7 @@ class Recorder:
                 "pos_m": np.concatenate([p for _, _, p, _, _ in self._traj]),
                 "speed_mps": np.concatenate([v for _, _, _, v, _ in self._traj]),
                 "accel_mps2": np.concatenate([a for *_, a in self._traj]),
-                "is_abv": np.array([v == ABV_ID for v in ids], dtype=bool),
+                "is_abv": np.array([v == self.abv_id for v in ids], dtype=bool),
             }
         )
 

@@ -8,8 +8,8 @@ from pathlib import Path
 
 import pytest
 
-from jadsumo.analysis.estimation_scores import JAM_SPEED_MPS
 from jadsumo.analysis.outcome import SUCCESS, run_outcome
+from jadsumo.control.forecast import JAM_SPEED_MPS
 from jadsumo.experiments.run import run_scenario
 from jadsumo.scenario.loading import load_scenario
 
