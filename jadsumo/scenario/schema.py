@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 from typing import Any, Literal
 
 from jadsumo.scenario.coerce import coerce_value
-from jadsumo.scenario.errors import ScenarioError
+from jadsumo.scenario.errors import ScenarioError, did_you_mean
 from jadsumo.scenario.validation import validate
 
 __all__ = [
@@ -36,6 +36,9 @@ __all__ = [
     "Road",
     "Scenario",
     "Sumo",
+    "build_scenario",
+    "field_names",
+    "set_dotted",
 ]
 
 
@@ -266,22 +269,35 @@ TOP_LEVEL = ("name", "seed", "duration_s")
 OPTIONAL_SECTIONS = ("sumo",)  # left out of Scenario.to_dict at their defaults
 
 
+def field_names(section: str | None = None) -> list[str]:
+    """Every field as ``section.name`` (the top-level ones bare), or one section's."""
+    names = [] if section else list(TOP_LEVEL)
+    for s, cls in SECTIONS.items():
+        if section in (None, s):
+            names += [f"{s}.{f.name}" for f in dataclasses.fields(cls)]
+    return names
+
+
 def set_dotted(data: dict[str, Any], key: str, value: Any) -> None:
     parts = key.split(".")
     if len(parts) == 1:
         if parts[0] not in TOP_LEVEL:
             raise ScenarioError(
                 f"{key}: unknown field; top-level fields are {', '.join(TOP_LEVEL)}, "
-                f"sections are {', '.join(SECTIONS)}"
+                f"sections are {', '.join(SECTIONS)}{did_you_mean(key, field_names())}"
             )
         data[parts[0]] = value
         return
     if len(parts) != 2 or parts[0] not in SECTIONS:
-        raise ScenarioError(f"{key}: unknown field; sections are {', '.join(SECTIONS)}")
+        hint = did_you_mean(key, field_names())
+        raise ScenarioError(f"{key}: unknown field; sections are {', '.join(SECTIONS)}{hint}")
     section, name = parts
     allowed = [f.name for f in dataclasses.fields(SECTIONS[section])]
     if name not in allowed:
-        raise ScenarioError(f"{key}: unknown field; allowed in [{section}]: {', '.join(allowed)}")
+        hint = did_you_mean(key, field_names())
+        raise ScenarioError(
+            f"{key}: unknown field; allowed in [{section}]: {', '.join(allowed)}{hint}"
+        )
     data.setdefault(section, {})[name] = value
 
 
@@ -292,8 +308,10 @@ def _build_section(name: str, cls: type, data: Any) -> Any:
     allowed = [f.name for f in dataclasses.fields(cls)]
     unknown = sorted(set(data) - set(allowed))
     if unknown:
+        key = f"{name}.{unknown[0]}"
+        hint = did_you_mean(key, field_names())
         raise ScenarioError(
-            f"{name}.{unknown[0]}: unknown field; allowed in [{name}]: {', '.join(allowed)}"
+            f"{key}: unknown field; allowed in [{name}]: {', '.join(allowed)}{hint}"
         )
     kwargs = {k: coerce_value(f"{name}.{k}", v, hints[k]) for k, v in data.items()}
     return cls(**kwargs)
@@ -302,9 +320,10 @@ def _build_section(name: str, cls: type, data: Any) -> Any:
 def build_scenario(data: dict[str, Any]) -> Scenario:
     unknown = sorted(set(data) - set(TOP_LEVEL) - set(SECTIONS))
     if unknown:
+        hint = did_you_mean(unknown[0], [*TOP_LEVEL, *SECTIONS, *field_names()])
         raise ScenarioError(
             f"{unknown[0]}: unknown field; top-level fields are {', '.join(TOP_LEVEL)}, "
-            f"sections are {', '.join(SECTIONS)}"
+            f"sections are {', '.join(SECTIONS)}{hint}"
         )
     hints = typing.get_type_hints(Scenario)
     kwargs: dict[str, Any] = {}
