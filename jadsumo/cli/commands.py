@@ -1,4 +1,5 @@
-"""Command line: ``jadsumo run | plot | estimate | paper | sweep | replay | net | bench``.
+"""Command line: ``jadsumo run | plot | estimate | paper | sweep | replay | net | bench``
+(and ``presets | show``, :mod:`jadsumo.cli.scenarios`).
 
 Each ``cmd_*`` turns parsed arguments into one call of the layer below and prints its summary;
 the arguments themselves are :mod:`jadsumo.cli.parser`.
@@ -13,11 +14,14 @@ import json
 import math
 import signal
 import sys
+import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from jadsumo.cli.parser import EXIT_BAD_INPUT, EXIT_FAIL, EXIT_INTERRUPTED, EXIT_OK, build_parser
+from jadsumo.cli.scenarios import cmd_presets, cmd_show
+from jadsumo.cli.summary import recorded_wall_s, run_summary
 from jadsumo.rundir import OutputRefused, RunDataError
 from jadsumo.scenario.errors import ScenarioError
 from jadsumo.scenario.loading import load_scenario
@@ -42,18 +46,13 @@ def cmd_run(args: argparse.Namespace) -> int:
     m = None if args.force else kept_result(out, "run", scenario)
     if m is not None:
         print(f"{out}: a complete run of the same scenario is there; kept (--force runs it again)")
+        wall_s = recorded_wall_s(out, m)
     else:
         progress = not args.no_progress and sys.stderr.isatty()
+        t0 = time.perf_counter()
         m = run_scenario(scenario, out, progress=progress, force=args.force)
-    att = "n/a" if m["att_s"] is None else f"{m['att_s']:.1f} s"
-    jad = ""
-    if "outcome" in m:
-        d = m.get("delta_att_s")
-        jad = f", JAD outcome {m['outcome']}, ΔATT {'n/a' if d is None else f'{d:+.1f} s'}"
-    print(
-        f"{out}: {m['n_vehicles']} vehicles, ATT {att}{jad}, collisions {m['collisions']}, "
-        f"wall {m['wall_s']:.1f} s"
-    )
+        wall_s = time.perf_counter() - t0
+    print(run_summary(out, m, wall_s, scenario.jad.enabled))
     return EXIT_OK
 
 
@@ -278,6 +277,8 @@ COMMANDS = {
     "sweep": cmd_sweep,
     "net": cmd_net,
     "bench": cmd_bench,
+    "presets": cmd_presets,
+    "show": cmd_show,
 }
 
 

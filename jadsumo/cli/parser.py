@@ -1,5 +1,7 @@
 """The command line's arguments: one argparse tree for ``jadsumo run | plot | estimate | paper |
-sweep | replay | net | bench``, with one-line errors (exit status 2)."""
+sweep | replay | net | bench | presets | show``, with one-line errors (exit status 2); every
+argument has a help line and every sub-command's help ends with examples
+(:mod:`jadsumo.cli.examples`)."""
 
 from __future__ import annotations
 
@@ -8,6 +10,7 @@ from pathlib import Path
 from typing import NoReturn
 
 from jadsumo import __version__
+from jadsumo.cli.examples import epilog
 from jadsumo.experiments.grid import MAX_RUNS
 from jadsumo.scenario.loading import list_presets
 
@@ -85,12 +88,26 @@ def build_parser() -> argparse.ArgumentParser:
     _add_replay(sub)
     _add_net(sub)
     _add_bench(sub)
+    _add_presets(sub)
+    _add_show(sub)
     return ap
+
+
+def _command(sub: argparse._SubParsersAction[_Parser], name: str, help: str) -> _Parser:
+    """A sub-command's parser: its one-line help, the same as its description, and its
+    examples as the epilog."""
+    return sub.add_parser(
+        name,
+        help=help,
+        description=help[:1].upper() + help[1:] + ".",
+        epilog=epilog(name),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
 
 
 def _add_run(sub: argparse._SubParsersAction[_Parser]) -> None:
     """The run sub-command: one run of a scenario into a run directory."""
-    p = sub.add_parser("run", help="one run of a scenario into a run directory")
+    p = _command(sub, "run", "one run of a scenario into a run directory")
     _add_scenario_args(p)
     p.add_argument(
         "--out",
@@ -109,15 +126,21 @@ def _add_run(sub: argparse._SubParsersAction[_Parser]) -> None:
 
 def _add_plot(sub: argparse._SubParsersAction[_Parser]) -> None:
     """The plot sub-command: a finished run's figures."""
-    p = sub.add_parser("plot", help="figures of a finished run, PNGs into RUN_DIR")
-    p.add_argument("run_dir", type=Path)
+    p = _command(sub, "plot", "figures of a finished run, PNGs into RUN_DIR")
+    p.add_argument("run_dir", type=Path, help="a finished run directory (jadsumo run's --out)")
 
 
 def _add_estimate(sub: argparse._SubParsersAction[_Parser]) -> None:
     """The estimate sub-command: the estimation again on a finished run."""
-    p = sub.add_parser("estimate", help="re-run only the estimation on a finished run")
-    p.add_argument("run_dir", type=Path)
-    p.add_argument("--method", choices=["ekf", "open-loop"], default="ekf")
+    p = _command(sub, "estimate", "re-run only the estimation on a finished run")
+    p.add_argument("run_dir", type=Path, help="a finished run directory, whose loop data are used")
+    p.add_argument(
+        "--method",
+        choices=["ekf", "open-loop"],
+        default="ekf",
+        help="ekf: the EKF-CTM (with DA); open-loop: the CTM alone (without DA) "
+        "(default: %(default)s)",
+    )
     p.add_argument("--out", type=Path, help="default: RUN_DIR/estimate-<method>")
     p.add_argument(
         "--force",
@@ -130,8 +153,13 @@ def _add_estimate(sub: argparse._SubParsersAction[_Parser]) -> None:
 
 def _add_paper(sub: argparse._SubParsersAction[_Parser]) -> None:
     """The paper sub-command: the paper's experiment set."""
-    p = sub.add_parser("paper", help="the paper's experiment set, in parallel")
-    p.add_argument("--out", type=Path, default=Path("runs/paper"), help="default: %(default)s")
+    p = _command(sub, "paper", "the paper's experiment set, in parallel")
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=Path("runs/paper"),
+        help="the output folder (resumed if it holds this set) (default: %(default)s)",
+    )
     _add_executor_args(p)
     p.add_argument(
         "--sensitivity",
@@ -150,9 +178,13 @@ def _add_paper(sub: argparse._SubParsersAction[_Parser]) -> None:
 
 def _add_sweep(sub: argparse._SubParsersAction[_Parser]) -> None:
     """The sweep sub-command: a grid of scenarios."""
-    p = sub.add_parser("sweep", help="any grid of scenarios (GRID.toml), in parallel, resumable")
-    p.add_argument("grid", type=Path, help="the grid file (see README: Sweeps)")
-    p.add_argument("--out", type=Path, help="default: runs/<GRID file name>")
+    p = _command(sub, "sweep", "any grid of scenarios (GRID.toml), in parallel, resumable")
+    p.add_argument("grid", type=Path, help="the grid file (see the docs: Experiments)")
+    p.add_argument(
+        "--out",
+        type=Path,
+        help="the output folder (resumed if it holds this grid) (default: runs/<GRID file name>)",
+    )
     _add_executor_args(p)
     p.add_argument(
         "--max-runs",
@@ -166,8 +198,8 @@ def _add_sweep(sub: argparse._SubParsersAction[_Parser]) -> None:
 
 def _add_replay(sub: argparse._SubParsersAction[_Parser]) -> None:
     """The replay sub-command: a run again in sumo-gui."""
-    p = sub.add_parser("replay", help="the run again, exactly, in sumo-gui")
-    p.add_argument("run_dir", type=Path)
+    p = _command(sub, "replay", "the run again, exactly, in sumo-gui")
+    p.add_argument("run_dir", type=Path, help="a finished run directory")
     p.add_argument("--from", dest="t_from", type=float, default=0.0, help="fast-forward to T s")
     p.add_argument("--until", dest="t_until", type=float, help="stop at T s (default: the end)")
     p.add_argument("--speed", type=float, default=1.0, help="times real time (default: 1)")
@@ -176,7 +208,7 @@ def _add_replay(sub: argparse._SubParsersAction[_Parser]) -> None:
 
 def _add_net(sub: argparse._SubParsersAction[_Parser]) -> None:
     """The net sub-command: the SUMO network."""
-    p = sub.add_parser("net", help="regenerate the SUMO network (sumo_net/)")
+    p = _command(sub, "net", "regenerate the SUMO network (sumo_net/)")
     p.add_argument("--scenario", default="default", help="scenario file or preset")
     p.add_argument(
         "--out",
@@ -196,10 +228,15 @@ def _add_net(sub: argparse._SubParsersAction[_Parser]) -> None:
 
 def _add_bench(sub: argparse._SubParsersAction[_Parser]) -> None:
     """The bench sub-command: the truth generator against plain SUMO."""
-    p = sub.add_parser("bench", help="jadsumo's truth generator vs plain SUMO, side by side")
+    p = _command(sub, "bench", "jadsumo's truth generator vs plain SUMO, side by side")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--repeat", type=int, default=3, help="repetitions (default: %(default)s)")
-    p.add_argument("--duration", type=float, default=1800.0, help="simulated seconds per run")
+    p.add_argument(
+        "--duration",
+        type=float,
+        default=1800.0,
+        help="simulated seconds per run (default: %(default)s)",
+    )
     p.add_argument("--scenario", default="default", help="scenario file or preset")
     p.add_argument(
         "--steps",
@@ -219,5 +256,20 @@ def _add_bench(sub: argparse._SubParsersAction[_Parser]) -> None:
         type=float,
         metavar="S",
         help="simulated seconds of each sweep run (default: the scenario's duration_s)",
+    )
+    _add_scenario_args(p, positional=False)
+
+
+def _add_presets(sub: argparse._SubParsersAction[_Parser]) -> None:
+    """The presets sub-command: the packaged scenarios."""
+    _command(sub, "presets", "list the packaged presets with their one-line description")
+
+
+def _add_show(sub: argparse._SubParsersAction[_Parser]) -> None:
+    """The show sub-command: a scenario resolved and validated, as TOML."""
+    p = _command(sub, "show", "print a scenario resolved and validated, as TOML")
+    p.add_argument(
+        "scenario",
+        help=f"a scenario TOML file or a preset ({', '.join(list_presets())})",
     )
     _add_scenario_args(p, positional=False)

@@ -24,7 +24,13 @@ from typing import Any
 from jadsumo.scenario.errors import ScenarioError
 from jadsumo.scenario.schema import Scenario, build_scenario, set_dotted
 
-__all__ = ["first_difference", "list_presets", "load_scenario", "parse_override"]
+__all__ = [
+    "first_difference",
+    "list_presets",
+    "load_scenario",
+    "parse_override",
+    "preset_description",
+]
 
 
 IGNORED_SECTIONS = ("provenance",)  # written into run directories; ignored when read back
@@ -37,6 +43,17 @@ def list_presets() -> list[str]:
     """Names of the presets shipped with the package."""
     files = resources.files("jadsumo.scenario.presets").iterdir()
     return sorted(p.name.removesuffix(".toml") for p in files if p.name.endswith(".toml"))
+
+
+def preset_description(name: str) -> str:
+    """A preset's one-line description: the first comment line of its TOML file."""
+    if name not in list_presets():
+        raise ScenarioError(
+            f"preset: unknown preset {name!r}; allowed: {', '.join(list_presets())}"
+        )
+    text = resources.files("jadsumo.scenario.presets").joinpath(f"{name}.toml").read_text("utf-8")
+    first = text.lstrip().splitlines()[0] if text.strip() else ""
+    return first.removeprefix("#").strip() if first.startswith("#") else ""
 
 
 def _read_toml(text: str, origin: str) -> dict[str, Any]:

@@ -37,6 +37,7 @@ def _fixture_files(root: Path) -> None:
     grids = {
         "grid_ok.toml": "[grid]\nseed = [1, 2]\n",
         "grid_unknown_field.toml": '[grid]\n"driver.T" = [1.0]\n',
+        "grid_typo.toml": '[grid]\n"jad.enable" = [true]\n',
         "grid_malformed.toml": "[grid\nseed = [1]\n",
         "grid_empty_list.toml": "[grid]\nseed = []\n",
         "grid_bad_value.toml": '[grid]\n"driver.v_des_mps" = [30.0, 500.0]\n',
@@ -57,6 +58,20 @@ BAD = [
     (["run", "--set", "noequals"], "--set 'noequals': expected section.key=value"),
     (["run", "--set", "nosuch.x=1"], "nosuch.x: unknown field; sections are road, demand"),
     (["run", "--set", "driver.T=1"], "driver.T: unknown field; allowed in [driver]: "),
+    (
+        ["run", "--set", "driver.Ts=1"],
+        "lambda_per_s, step_s, model, change_at_s, T_after_s, v_des_after_mps; did you mean 'driver.T_s'?",
+    ),
+    (
+        ["run", "--set", "drivr.T_s=1"],
+        "drivr.T_s: unknown field; sections are road, demand, driver, sumo, detectors, ctm, estimation, jad, output; did you mean 'driver.T_s'?",
+    ),
+    (
+        ["show", "default", "--set", "sed=2"],
+        "sed: unknown field; top-level fields are name, seed, duration_s, sections are road, demand, driver, sumo, detectors, ctm, estimation, jad, output; did you mean 'seed'?",
+    ),
+    (["show", "nope"], "preset: unknown preset 'nope'; allowed: ci-breakdown, default"),
+    (["show", "bad.toml"], "bad.toml: malformed TOML"),
     (["run", "--set", "driver.T_s=-1"], "driver.T_s = -1.0: must be in (0, 10]"),
     (["run", "--set", "driver.step_s=0"], "driver.step_s = 0.0: must be in (0, 1]"),
     (["run", "--set", "seed=-1"], "seed = -1: must be in [0, 2147483647]"),
@@ -123,6 +138,10 @@ BAD = [
     (
         ["sweep", "grid_unknown_field.toml"],
         "case 'T-1.0': driver.T: unknown field; allowed in [driver]",
+    ),
+    (
+        ["sweep", "grid_typo.toml"],
+        "case 'enable-true': jad.enable: unknown field; allowed in [jad]: enabled, abv, abv_depart_s, p_jst_m, p_jen_m, p_ep_m, a_si_min_mps2, a_si_max_mps2, v_si_min_mps, control_step_s, horizon_s, twin; did you mean 'jad.enabled'?",
     ),
     (["sweep", "grid_empty_list.toml"], "grid.seed = []: must be a non-empty list of values"),
     (["sweep", "grid_bad_value.toml"], "case 'v_des_mps-500.0': driver.v_des_mps = 500.0"),

@@ -1,0 +1,62 @@
+"""The examples each sub-command's ``--help`` ends with (its epilog), one to three per command,
+kept apart from the argument tree (:mod:`jadsumo.cli.parser`) so that both stay short."""
+
+from __future__ import annotations
+
+__all__ = ["EXAMPLES", "epilog"]
+
+EXAMPLES: dict[str, list[tuple[str, str]]] = {
+    "run": [
+        ("jadsumo run", "the default preset into runs/default/"),
+        ("jadsumo run paper-proper-da --out runs/pda", "a paper case, JAD with DA"),
+        ("jadsumo run my.toml --set driver.T_s=1.3 --set seed=2", "a file with two overrides"),
+    ],
+    "plot": [
+        ("jadsumo plot runs/default", "time_space.png, loop_speeds.png, ... into the run"),
+    ],
+    "estimate": [
+        ("jadsumo estimate runs/default", "the EKF again on the run's loop data"),
+        (
+            "jadsumo estimate runs/default --method open-loop --set ctm.v_fr_mps=30",
+            "the open loop from other initial parameters",
+        ),
+    ],
+    "paper": [
+        ("jadsumo paper --dry-run", "list the paper set's runs, write nothing"),
+        ("jadsumo paper --jobs 2", "the whole set into runs/paper/ (about 5 min on 2 cores)"),
+        ("jadsumo paper --sensitivity none --no-robustness", "only the baseline and six cases"),
+    ],
+    "sweep": [
+        ("jadsumo sweep grid.toml --dry-run", "list the grid's runs, write nothing"),
+        ("jadsumo sweep grid.toml --jobs 2 --out runs/grid", "run (or resume) the grid"),
+        ("jadsumo sweep grid.toml --backend ray --address auto", "on a Ray cluster"),
+    ],
+    "replay": [
+        ("jadsumo replay runs/pda --from 1800", "watch in sumo-gui from 30 min on"),
+        (
+            "xvfb-run -a jadsumo replay runs/pda --until 1200 --screenshot view.png",
+            "headless: one PNG of the view",
+        ),
+    ],
+    "net": [
+        ("jadsumo net", "regenerate sumo_net/ from the default scenario"),
+        ("jadsumo net --scenario my.toml --out /tmp/net", "the network of another road"),
+    ],
+    "bench": [
+        ("jadsumo bench --steps 0.1 --duration 600 --repeat 1 --sweep 0", "a quick look"),
+        ("jadsumo bench --json > bench.json", "the full report as JSON"),
+    ],
+    "presets": [
+        ("jadsumo presets", "the packaged presets and what each is"),
+    ],
+    "show": [
+        ("jadsumo show paper-ue-da", "a preset, resolved (its base included) and validated"),
+        ("jadsumo show my.toml --set driver.T_s=1.3", "a file with an override"),
+        ("jadsumo show default > my.toml", "a complete scenario file to edit"),
+    ],
+}
+
+
+def epilog(command: str) -> str:
+    """The ``examples:`` block of a sub-command's help (for RawDescriptionHelpFormatter)."""
+    return "examples:\n" + "\n".join(f"  # {what}\n  {cmd}" for cmd, what in EXAMPLES[command])
