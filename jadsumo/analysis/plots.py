@@ -12,6 +12,10 @@ from matplotlib.figure import Figure
 
 from jadsumo.scenario.schema import Scenario
 
+SPEED_CMAP = "cividis"  # speeds: perceptually uniform and colour-blind safe (dark = slow)
+DENSITY_CMAP = "viridis"  # densities: perceptually uniform (bright = dense)
+DELTA_CMAP = "BrBG"  # ΔATT, signed, centred on 0: a colour-blind-safe diverging map
+
 
 def time_space_diagram(
     traj: pd.DataFrame,
@@ -86,7 +90,7 @@ def _draw_speed_segments(
     pts = np.stack([t, x], axis=1)
     # (n, 2, 2) array: what LineCollection takes fastest
     segs = np.stack([pts[:-1], pts[1:]], axis=1)[same]
-    lc = LineCollection(segs, cmap="jet_r", norm=norm, linewidths=0.4)
+    lc = LineCollection(segs, cmap=SPEED_CMAP, norm=norm, linewidths=0.4)
     lc.set_array((v[:-1][same] + v[1:][same]) / 2)
     ax.add_collection(lc)
     cb = fig.colorbar(lc, ax=ax, pad=0.01)
@@ -164,7 +168,7 @@ def loop_speed_heatmap(detectors: pd.DataFrame, scenario: Scenario) -> Figure:
         x,
         table.to_numpy(),
         shading="nearest",
-        cmap="jet_r",
+        cmap=SPEED_CMAP,
         vmin=0,
         vmax=scenario.driver.v_des_mps,
     )
@@ -199,7 +203,7 @@ def density_comparison(estimates: pd.DataFrame, scenario: Scenario) -> Figure:
             estimates.groupby("cell")["x_from_m"].first().to_numpy() + scenario.ctm.cell_m / 2
         ) / 1000
         mesh = ax.pcolormesh(
-            t, x, table.to_numpy(), shading="nearest", cmap="viridis", vmin=0, vmax=vmax
+            t, x, table.to_numpy(), shading="nearest", cmap=DENSITY_CMAP, vmin=0, vmax=vmax
         )
         ax.axhline(scenario.road.sag_begin_m / 1000, color="w", lw=0.6, ls="--")
         ax.axhline(scenario.road.sag_end_m / 1000, color="w", lw=0.6, ls="--")
@@ -333,7 +337,7 @@ def sensitivity_chart(summary: pd.DataFrame, threshold_s: float = -6.0) -> Figur
                         color="#c00000" if bad else "k",
                         weight="bold" if bad else "normal")  # fmt: skip
             image = ax.imshow(
-                grid, cmap="RdYlGn", norm=norm, origin="lower", aspect="auto", alpha=0.55
+                grid, cmap=DELTA_CMAP, norm=norm, origin="lower", aspect="auto", alpha=0.55
             )
             ax.set_xticks(range(len(v_levels)), [f"{v:g}" for v in v_levels])
             ax.set_yticks(range(len(sag_levels)), [f"{s:g}" for s in sag_levels])

@@ -96,8 +96,8 @@ def simulate(
     dt = scenario.sumo_step_s
     n_steps = round(scenario.duration_s / dt)  # SUMO steps
     bar = tqdm(
-        total=n_steps, unit="step", disable=not progress or None, delay=2.0, mininterval=0.5,
-        desc=scenario.name, leave=False,
+        total=scenario.duration_s, unit="s", disable=not progress or None, delay=2.0,
+        mininterval=0.5, desc=scenario.name, leave=False,
     )  # fmt: skip
     with SumoSession(command) as sim:
         if hooks is not None:
@@ -109,7 +109,7 @@ def simulate(
         for k in range(n_steps):
             run.step(k)
             if (k + 1) % 100 == 0:
-                bar.update(100)
+                bar.update(100 * dt)  # simulated seconds
         run.rec.pending = sim.pending_count()
         if hooks is not None:
             hooks.on_end(sim, n_steps * dt)
