@@ -55,6 +55,8 @@ def is_multiple(value: float, step: float, rel: float = 1e-9) -> bool:
 
 def multiple(path: str, value: float, step_path: str, step: float) -> None:
     """``value`` a positive whole multiple of the field ``step_path`` = ``step``."""
+    if not step > 0.0:  # the step's own range may be checked later, with its section
+        positive(step_path, step)
     if not is_multiple(value, step):
         fail(path, value, f"must be a positive integer multiple of {step_path} = {step:g}")
 

@@ -84,6 +84,8 @@ BAD: list[tuple[list[str], str]] = [
         "duration_s = 100.05: must be a positive integer multiple of driver.step_s",
     ),
     (["driver.step_s=-0.1"], "driver.step_s = -0.1: must be in (0, 1]"),
+    (["ctm.step_s=0"], "ctm.step_s = 0.0: must be > 0"),  # checked by detectors.period_s first
+    (["ctm.step_s=-3"], "ctm.step_s = -3.0: must be > 0"),
     (["driver.step_s='fast'"], "driver.step_s: expected a number"),
     (["driver.step_s=0.07"], "must be a positive integer multiple of driver.step_s = 0.07"),
     (
