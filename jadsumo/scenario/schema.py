@@ -66,9 +66,11 @@ class Road:
 class Demand:
     """Piecewise-linear mean inflow at the entrance; arrivals are random (seeded) or even."""
 
+    # the breakpoint times: from 0, strictly increasing
     time_s: tuple[float, ...] = (0.0, 600.0, 1200.0, 3000.0, 3600.0, 7200.0)
+    # the mean inflow at each breakpoint (linear in between, constant after the last)
     flow_veh_h: tuple[float, ...] = (1200.0, 1200.0, 2000.0, 2000.0, 1100.0, 1100.0)
-    arrivals: Literal["poisson", "uniform"] = "poisson"
+    arrivals: Literal["poisson", "uniform"] = "poisson"  # seeded Poisson, or evenly spaced
 
 
 @dataclass(frozen=True)
@@ -95,9 +97,9 @@ class Driver:
     # on, every driver (the AbV too, whenever it drives by IDM+) uses the desired time headway
     # T_after_s[i] and the desired speed v_des_after_mps[i]; the other parameters stay. The
     # three lists run in parallel (piecewise constant, like [demand]); empty = no change.
-    change_at_s: tuple[float, ...] = ()
-    T_after_s: tuple[float, ...] = ()
-    v_des_after_mps: tuple[float, ...] = ()
+    change_at_s: tuple[float, ...] = ()  # the times of the changes
+    T_after_s: tuple[float, ...] = ()  # T from each change on
+    v_des_after_mps: tuple[float, ...] = ()  # v_des from each change on
 
 
 @dataclass(frozen=True)
@@ -112,19 +114,19 @@ class Sumo:
 class Detectors:
     """Induction loops (E1) every ``spacing_m``, aggregated every ``period_s``."""
 
-    spacing_m: float = 500.0
-    period_s: float = 60.0
-    flow_noise_sd_veh_h: float = 0.0
-    occupancy_noise_sd_pct: float = 0.0
-    end_offset_m: float = 10.0
+    spacing_m: float = 500.0  # between loops, from the entrance (p = 0) to the exit
+    period_s: float = 60.0  # the observation period ΔT_m: one estimator analysis each
+    flow_noise_sd_veh_h: float = 0.0  # seeded Gaussian noise on the reported flows
+    occupancy_noise_sd_pct: float = 0.0  # seeded Gaussian noise on the reported occupancies
+    end_offset_m: float = 10.0  # the entrance loop sits this far in (inserted vehicles cross it)
     # a loop fault (seeded noise above is separate): the loops at ``fault_loops_m`` (nominal
     # chainages) return nothing ("dropout", NaN fed: left out by the estimator), NaN values
     # ("nan"), or repeat their last good values ("stuck") in the periods ending in
     # (fault_from_s, fault_until_s]; detectors.parquet marks them in its `fault` column
-    fault: Literal["none", "dropout", "nan", "stuck"] = "none"
-    fault_loops_m: tuple[float, ...] = ()
-    fault_from_s: float = 0.0
-    fault_until_s: float = 0.0
+    fault: Literal["none", "dropout", "nan", "stuck"] = "none"  # the kind of loop fault
+    fault_loops_m: tuple[float, ...] = ()  # the faulty loops' nominal chainages
+    fault_from_s: float = 0.0  # the fault window (fault_from_s, fault_until_s]: start
+    fault_until_s: float = 0.0  # the fault window's end
 
 
 @dataclass(frozen=True)
@@ -134,13 +136,13 @@ class CTM:
     In SI units for the CTM: :meth:`jadsumo.estimation.ctm.CTMGrid.from_scenario`.
     """
 
-    cell_m: float = 100.0
-    step_s: float = 3.0
-    rho_jam_veh_km: float = 142.9
-    sag_cells_from_m: float = 8600.0
-    v_fr_mps: float = 27.0
-    rho_cr_nor_veh_km: float = 23.0
-    rho_cr_sag_veh_km: float = 18.0
+    cell_m: float = 100.0  # cell length Δp_s
+    step_s: float = 3.0  # CTM step Δt_s (CFL: v_fr·Δt_s ≤ Δp_s)
+    rho_jam_veh_km: float = 142.9  # jam density ρ_jam, 1/(s0 + L)
+    sag_cells_from_m: float = 8600.0  # the cells from here to the exit have ρ_cr,sag
+    v_fr_mps: float = 27.0  # initial free-flow speed v_fr
+    rho_cr_nor_veh_km: float = 23.0  # initial critical density of the normal cells ρ_cr,nor
+    rho_cr_sag_veh_km: float = 18.0  # initial critical density of the sag cells ρ_cr,sag
 
 
 @dataclass(frozen=True)
@@ -151,19 +153,19 @@ class Estimation:
     :class:`jadsumo.estimation.config.EstimationConfig`.
     """
 
-    method: Literal["ekf", "open-loop"] = "ekf"
-    flow_sd_veh_h: float = 150.0
-    occupancy_sd_pct: float = 1.0
-    density_process_sd_veh_km: float = 2.0
-    v_fr_walk_sd_mps: float = 0.1
-    rho_cr_walk_sd_veh_km: float = 0.1
-    density_init_sd_veh_km: float = 5.0
-    v_fr_init_sd_mps: float = 1.5
-    rho_cr_init_sd_veh_km: float = 2.5
-    v_fr_min_mps: float = 15.0
-    v_fr_max_mps: float = 33.3
-    rho_cr_min_veh_km: float = 10.0
-    rho_cr_max_veh_km: float = 40.0
+    method: Literal["ekf", "open-loop"] = "ekf"  # EKF-CTM (with DA) or the CTM alone (no DA)
+    flow_sd_veh_h: float = 150.0  # flow observation noise sd (R)
+    occupancy_sd_pct: float = 1.0  # occupancy observation noise sd at low occupancy (R)
+    density_process_sd_veh_km: float = 2.0  # density process noise sd per CTM step (Q)
+    v_fr_walk_sd_mps: float = 0.1  # v_fr random-walk sd per period (Q)
+    rho_cr_walk_sd_veh_km: float = 0.1  # ρ_cr random-walk sd per period (Q)
+    density_init_sd_veh_km: float = 5.0  # initial density sd (P_0)
+    v_fr_init_sd_mps: float = 1.5  # initial v_fr sd (P_0)
+    rho_cr_init_sd_veh_km: float = 2.5  # initial ρ_cr sd (P_0)
+    v_fr_min_mps: float = 15.0  # lower bound of v_fr (clamped after each analysis)
+    v_fr_max_mps: float = 33.3  # upper bound of v_fr (CFL: <= ctm.cell_m/ctm.step_s)
+    rho_cr_min_veh_km: float = 10.0  # lower bound of both ρ_cr (clamped likewise)
+    rho_cr_max_veh_km: float = 40.0  # upper bound of both ρ_cr
 
 
 @dataclass(frozen=True)
@@ -176,16 +178,16 @@ class JAD:
     The control law (:mod:`jadsumo.control.law`) takes this section itself as its parameters.
     """
 
-    enabled: bool = False
-    abv: bool = False
-    abv_depart_s: float = 2400.0
-    p_jst_m: float = 0.0
-    p_jen_m: float = 8900.0
-    p_ep_m: float = 9200.0
-    a_si_min_mps2: float = -1.0
-    a_si_max_mps2: float = 1.0
-    v_si_min_mps: float = 5.0
-    control_step_s: float = 0.1
+    enabled: bool = False  # the controller drives the AbV
+    abv: bool = False  # the absorbing vehicle (id "abv") is on the road
+    abv_depart_s: float = 2400.0  # its departure time
+    p_jst_m: float = 0.0  # JAD start: slow-in from here (eq. 17)
+    p_jen_m: float = 8900.0  # JAD end: fast-out (IDM+) from here
+    p_ep_m: float = 9200.0  # the absorbing end point p_ep (eq. 16)
+    a_si_min_mps2: float = -1.0  # slow-in deceleration bound (eq. 20)
+    a_si_max_mps2: float = 1.0  # slow-in acceleration bound (eq. 20)
+    v_si_min_mps: float = 5.0  # the lowest slow-in speed (eq. 19)
+    control_step_s: float = 0.1  # control step Δt_c
     horizon_s: float = 1800.0  # how far ahead the CTM is run for the shadow trajectory
     twin: bool = True  # also run the no-JAD twin (for t_ep_true, outcome, delta_att)
 
@@ -194,7 +196,7 @@ class JAD:
 class Output:
     """What the recorder keeps, and the window of the travel metrics."""
 
-    trajectory_period_s: float = 1.0
+    trajectory_period_s: float = 1.0  # trajectories.parquet sample period
     # insertion-time window [t0, t1) [s] of the vehicles ATT, AFC, TTS and delay are taken
     # over (jadsumo.analysis.travel); [] = automatic: from 0 to the last insertion that left the
     # road
@@ -206,9 +208,9 @@ class Scenario:
     """A complete, validated scenario. Build it with
     :func:`~jadsumo.scenario.loading.load_scenario`."""
 
-    name: str = "default"
-    seed: int = 1
-    duration_s: float = 7200.0
+    name: str = "default"  # the run's name (its default directory: runs/<name>)
+    seed: int = 1  # every random stream (arrivals, loop noise) derives from it
+    duration_s: float = 7200.0  # simulated time
     road: Road = field(default_factory=Road)
     demand: Demand = field(default_factory=Demand)
     driver: Driver = field(default_factory=Driver)
