@@ -69,6 +69,11 @@ BAD: list[tuple[list[str], str]] = [
     (["bogus=1"], "bogus: unknown field"),
     (["driver.bogus=1"], "driver.bogus: unknown field"),
     (["nosection.x=1"], "nosection.x: unknown field"),
+    (["driver.T=1.0"], "v_des_after_mps; did you mean 'driver.T_s'?"),
+    (["T_s=1.0"], "jad, output; did you mean 'driver.T_s'?"),
+    (["duration=60.0"], "jad, output; did you mean 'duration_s'?"),
+    (["jad.enable=true"], "control_step_s, horizon_s, twin; did you mean 'jad.enabled'?"),
+    (["ctm.vfr_mps=27.0"], "rho_cr_sag_veh_km; did you mean 'ctm.v_fr_mps'?"),
     (["seed=1.5"], "seed: expected an integer"),
     (["seed=true"], "seed: expected an integer"),
     (["seed=-1"], "seed = -1: must be in [0, 2147483647]"),
@@ -79,6 +84,8 @@ BAD: list[tuple[list[str], str]] = [
         "duration_s = 100.05: must be a positive integer multiple of driver.step_s",
     ),
     (["driver.step_s=-0.1"], "driver.step_s = -0.1: must be in (0, 1]"),
+    (["ctm.step_s=0"], "ctm.step_s = 0.0: must be > 0"),  # checked by detectors.period_s first
+    (["ctm.step_s=-3"], "ctm.step_s = -3.0: must be > 0"),
     (["driver.step_s='fast'"], "driver.step_s: expected a number"),
     (["driver.step_s=0.07"], "must be a positive integer multiple of driver.step_s = 0.07"),
     (
