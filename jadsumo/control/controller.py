@@ -40,6 +40,7 @@ from jadsumo.control.forecast import JAM_SPEED_MPS, equilibrium_speed, predict_s
 from jadsumo.control.law import Fallback, Mode, abv_acceleration
 from jadsumo.control.shadow import ShadowResult
 from jadsumo.control.shadow import shadow_trajectory as walk_shadow
+from jadsumo.control.shadow_bounded import bounded_shadow
 from jadsumo.estimation.periodic import PeriodicEstimation
 from jadsumo.numeric import FloatArray
 from jadsumo.scenario.schema import Scenario
@@ -83,9 +84,12 @@ class JADController:
         self.dispatch_delay_s: float | None = None
         self.trigger_rows: list[tuple[float, float]] = []  # (t, predicted delay) until it fires
 
-    def on_period(self, t_s: float, abv_pos_m: float | None) -> None:
+    def on_period(
+        self, t_s: float, abv_pos_m: float | None, abv_speed_mps: float | None = None
+    ) -> None:
         """Predict t_ep at the end of a period (after the analysis); ``abv_pos_m`` is the AbV's
-        chainage if it is on the road, else None."""
+        chainage if it is on the road, else None, and ``abv_speed_mps`` its speed (the bounded
+        shadow starts from it; default: its cell's speed)."""
         if self.finished:
             return
         if self.dispatched_s is None:
@@ -99,18 +103,11 @@ class JADController:
                 return
             self.started = True
             shadow = abv_pos_m  # JAD start: the only time the AbV's own position is used
+            v0 = abv_speed_mps
         else:
             assert self._last is not None and self._last.carried_m is not None
-            shadow = self._last.carried_m
-        res = walk_shadow(
-            shadow,
-            t_s,
-            self._states(),
-            self.est.grid,
-            self.est.estimator.theta,
-            self.jad.p_ep_m,
-            carry_s=self.period_s,
-        )
+            shadow, v0 = self._last.carried_m, self._last.carried_v_mps
+        res = self._walk(shadow, v0, t_s, carry_s=self.period_s)
         self._last = res
         if res.t_ep_s is not None:
             self.t_ep = res.t_ep_s
@@ -133,6 +130,25 @@ class JADController:
             est.densities, est.theta, self.est.grid, self.est.last_inflow_vps, self.horizon_steps
         )
 
+    def _walk(
+        self, p0_m: float, v0_mps: float | None, t_s: float, carry_s: float | None = None
+    ) -> ShadowResult:
+        """The shadow from ``p0_m`` now through the states predicted from the estimate, by the
+        motion model of ``jad.shadow``; a bounded shadow without a speed starts at its cell's."""
+        est, grid = self.est.estimator, self.est.grid
+        states = self._states()
+        if self.jad.shadow == "paper":
+            return walk_shadow(p0_m, t_s, states, grid, est.theta, self.jad.p_ep_m, carry_s)
+        speeds = equilibrium_speed(states, est.theta, grid)
+        if v0_mps is None:
+            v0_mps = float(speeds[0, min(int(p0_m // grid.cell_m), grid.n_cells - 1)])
+        v_fr = float(est.theta[0])
+        driver = driver_at(self.scenario, t_s)
+        return bounded_shadow(
+            p0_m, v0_mps, t_s, speeds, grid, v_fr, self.jad.p_ep_m, driver,
+            self.scenario.road, carry_s,
+        )  # fmt: skip
+
     def _trigger(self, t_s: float) -> None:
         """Fire the trigger dispatch if a vehicle entering now is predicted to be delayed by at
         least ``jad.trigger_delay_s`` on its way to p_ep (see the module docstring)."""
@@ -143,7 +159,7 @@ class JADController:
         if not (v_now < JAM_SPEED_MPS).any():  # the estimate shows no jam on the way to p_ep
             self.trigger_rows.append((t_s, math.nan))
             return
-        res = walk_shadow(0.0, t_s, self._states(), grid, theta, self.jad.p_ep_m)
+        res = self._walk(0.0, None, t_s)
         if res.t_ep_s is None:  # not through within the horizon: no end time to steer for
             self.trigger_rows.append((t_s, math.nan))
             return

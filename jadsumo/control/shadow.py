@@ -57,12 +57,16 @@ class ShadowResult:
             exact for the piecewise-constant speed model; ``None`` if it does not within the
             horizon, or if it starts at or beyond ``p_ep`` (eq. 16 needs t_ep > t0).
         carried_m: Position at ``t0 + carry_s`` [m] if ``carry_s`` was given, else ``None``.
+        carried_v_mps: Speed at ``t0 + carry_s`` [m/s] for a shadow with a speed state
+            (:mod:`jadsumo.control.shadow_bounded`); ``None`` for the paper's shadow, whose
+            speed is its cell's.
     """
 
     times_s: FloatArray
     positions_m: FloatArray
     t_ep_s: float | None
     carried_m: float | None
+    carried_v_mps: float | None = None
 
 
 def _cell_of(p: float, grid: CTMGrid) -> int:

@@ -139,7 +139,8 @@ class CTM:
     cell_m: float = 100.0  # cell length Δp_s
     step_s: float = 3.0  # CTM step Δt_s (CFL: v_fr·Δt_s ≤ Δp_s)
     rho_jam_veh_km: float = 142.9  # jam density ρ_jam, 1/(s0 + L)
-    sag_cells_from_m: float = 8600.0  # the cells from here to the exit have ρ_cr,sag
+    # the uphill section, from the sag's end p_se: the queue head of this truth stands there
+    sag_cells_from_m: float = 8900.0  # the cells from here to the exit have ρ_cr,sag
     v_fr_mps: float = 27.0  # initial free-flow speed v_fr
     rho_cr_nor_veh_km: float = 23.0  # initial critical density of the normal cells ρ_cr,nor
     rho_cr_sag_veh_km: float = 18.0  # initial critical density of the sag cells ρ_cr,sag
@@ -197,6 +198,9 @@ class JAD:
     v_si_min_mps: float = 5.0  # the lowest slow-in speed (eq. 19)
     control_step_s: float = 0.1  # control step Δt_c
     horizon_s: float = 1800.0  # how far ahead the CTM is run for the shadow trajectory
+    # "bounded": the shadow accelerates no faster than the AbV's free-road IDM+ on the grade
+    # (jadsumo.control.shadow_bounded); "paper": eqs. 13-15, its cell's speed at once
+    shadow: Literal["bounded", "paper"] = "bounded"  # the shadow's motion model
     twin: bool = True  # also run the no-JAD twin (for t_ep_true, outcome, delta_att)
 
     @property

@@ -338,11 +338,11 @@ class CoSimulation:
             t5 = clock()
             self.estimation.period(t_now, reading.flow_veh_h, reading.occupancy_pct)
             if self.jad is not None:
-                x = None
+                x = v = None
                 if self.abv_on_road:
                     i = self.plat.ids.index(str(self.abv_id))
-                    x = float(self.geom.to_chainage(self.plat.pos[i]))
-                self.jad.on_period(t_now, x)
+                    x, v = float(self.geom.to_chainage(self.plat.pos[i])), float(self.plat.v[i])
+                self.jad.on_period(t_now, x, v)
             self.tm.estimation += clock() - t5
         if self.hooks is not None:
             self.hooks.on_period(self.sim, t_now, self.estimation, self.jad)

@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 
 from jadsumo.control.controller import JADController
-from jadsumo.control.forecast import predict_states
-from jadsumo.control.shadow import shadow_trajectory
+from jadsumo.control.forecast import equilibrium_speed, predict_states
+from jadsumo.control.shadow_bounded import bounded_shadow
 from jadsumo.estimation.base import OpenLoopEstimator
 from jadsumo.estimation.config import EstimationConfig
 from jadsumo.estimation.periodic import PeriodicEstimation
@@ -46,7 +46,9 @@ def expected_delay(jad: JADController, est: PeriodicEstimation, t_s: float) -> f
     e, g = est.estimator, est.grid
     n = math.ceil(jad.jad.horizon_s / g.step_s)
     states = predict_states(e.densities, e.theta, g, est.last_inflow_vps, n)
-    res = shadow_trajectory(0.0, t_s, states, g, e.theta, jad.jad.p_ep_m)
+    v = equilibrium_speed(states, e.theta, g)  # the bounded shadow (jad.shadow's default)
+    s = jad.scenario
+    res = bounded_shadow(0.0, v[0, 0], t_s, v, g, e.theta[0], s.jad.p_ep_m, s.driver, s.road)
     if res.t_ep_s is None:
         return None
     return res.t_ep_s - t_s - jad.jad.p_ep_m / float(e.theta[0])

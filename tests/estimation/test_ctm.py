@@ -45,11 +45,11 @@ def test_fd_closed_form() -> None:
 
 
 def test_grid_from_scenario() -> None:
-    assert (GRID.n_cells, GRID.sag_from_cell) == (100, 86)
+    assert (GRID.n_cells, GRID.sag_from_cell) == (100, 89)
     assert (GRID.cell_m, GRID.step_s) == (100.0, 3.0)
     assert GRID.length_m == 10_000.0
-    assert int(GRID.is_sag.sum()) == 14
-    np.testing.assert_array_equal(GRID.rho_cr_cells(THETA)[[85, 86]], [23 / 1000, 18 / 1000])
+    assert int(GRID.is_sag.sum()) == 11
+    np.testing.assert_array_equal(GRID.rho_cr_cells(THETA)[[88, 89]], [23 / 1000, 18 / 1000])
     assert dataclasses.replace(GRID, sag_from_cell=100).is_sag.sum() == 0
     half = {"ctm.cell_m": 50.0, "ctm.step_s": 1.5, "ctm.sag_cells_from_m": 0.0}
     grid = CTMGrid.from_scenario(Scenario().replace(half))
@@ -124,10 +124,10 @@ def test_queue_tail_moves_at_shock_speed() -> None:
         rho = ctm_step(rho, THETA, GRID, q_up)
         if k % 20 == 0:
             tail_m = GRID.edges_m[np.argmax(rho > mid)]
-            errors.append(tail_m - (8_600.0 + speed * k * GRID.step_s))
+            errors.append(tail_m - (GRID.sag_from_cell * GRID.cell_m + speed * k * GRID.step_s))
     assert len(errors) == 40
     assert np.max(np.abs(errors)) < GRID.cell_m  # within one cell (measured: 56 m)
-    np.testing.assert_allclose(rho[70:86], rho_cong, rtol=1e-12)  # the queue body
+    np.testing.assert_allclose(rho[70 : GRID.sag_from_cell], rho_cong, rtol=1e-12)  # the queue body
 
 
 def test_vehicles_conserved() -> None:

@@ -641,7 +641,8 @@ def test_twin_truth_has_a_sag_queue() -> None:
     _, truth = _twin_truth()
     congested = [np.flatnonzero(r > 35.0 * VEH_KM) for r in truth]
     assert all(c.size == 0 for c in congested[:12])
-    assert all(c.size > 0 and c.max() == 85 for c in congested[20:65])  # queue head at 8600 m
+    head = GRID.sag_from_cell - 1  # the queue head: the last normal cell before the sag cells
+    assert all(c.size > 0 and c.max() == head for c in congested[20:65])
     assert min(c.min() for c in congested if c.size) * 100.0 < 4_000.0  # tail beyond 4 km
     assert all(c.size == 0 for c in congested[80:])
 
