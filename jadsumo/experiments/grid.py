@@ -14,11 +14,12 @@ from pathlib import Path
 from typing import Any
 
 from jadsumo.experiments.executors import Run
+from jadsumo.experiments.seeds import parse_seeds, seeded_name
 from jadsumo.scenario.errors import ScenarioError
 from jadsumo.scenario.loading import load_scenario
 from jadsumo.scenario.schema import CTM, JAD, Detectors, Estimation, Scenario
 
-GRID_KEYS = ("base", "set", "grid", "cases", "name")
+GRID_KEYS = ("base", "set", "grid", "cases", "name", "seeds")
 
 
 class SweepError(ScenarioError):
@@ -27,11 +28,16 @@ class SweepError(ScenarioError):
 
 @dataclass(frozen=True)
 class SweepCase:
-    """One case of a sweep: its name, resolved scenario and the grid values that made it."""
+    """One case of a sweep: its name, resolved scenario and the grid values that made it.
+
+    ``base_case``: the case this one replicates at another seed (its name without the
+    ``-s<seed>`` suffix); None for a case that is not a replication.
+    """
 
     name: str
     scenario: Scenario
     values: tuple[tuple[str, Any], ...] = ()
+    base_case: str | None = None
 
 
 @dataclass(frozen=True)
@@ -153,7 +159,8 @@ def expand_grid(
         raise SweepError(f"{where}: set: must be a list of 'section.key=value' strings")
     if ("grid" in data) == ("cases" in data):
         raise SweepError(f"{where}: give exactly one of [grid] (cartesian) or [[cases]] (a list)")
-    size = grid_size(data)
+    seeds = _grid_seeds(data, where, max_runs)
+    size = grid_size(data) * max(len(seeds), 1)
     if size > max_runs:
         raise SweepError(
             f"{where}: the grid holds {size} cases, more than --max-runs {max_runs}; pass "
@@ -184,23 +191,41 @@ def expand_grid(
                 if why is not None:
                     raise SweepError(f"{where}: cases[{i}].name = {name!r}: {why}")
             combos.append((name, _flatten(entry)))
+    if seeds and any(k == "seed" for _, values in combos for k in values):
+        raise SweepError(f"{where}: seeds: cannot be combined with seed in [grid] or [[cases]]")
     cases: list[SweepCase] = []
     for i, (name, values) in enumerate(combos):
         label = name or (case_name(values) if values else f"case-{i:03d}")
-        why = check_case_name(label)
-        if why is not None:
-            raise SweepError(f"{where}: case {label!r}: the name {why}; give the case a name")
-        overrides = [*common, *(_override(k, v) for k, v in values.items()), f"name='{label}'"]
-        try:
-            scenario = load_scenario(base, overrides)
-        except ScenarioError as exc:
-            raise SweepError(f"{where}: case {label!r}: {exc}") from None
-        cases.append(SweepCase(label, scenario, tuple(values.items())))
+        for seed in seeds or (None,):
+            run = label if seed is None else seeded_name(label, seed)
+            why = check_case_name(run)
+            if why is not None:
+                raise SweepError(f"{where}: case {run!r}: the name {why}; give the case a name")
+            sets = [*common, *(_override(k, v) for k, v in values.items())]
+            sets += [] if seed is None else [f"seed={seed}"]
+            try:
+                scenario = load_scenario(base, [*sets, f"name='{run}'"])
+            except ScenarioError as exc:
+                raise SweepError(f"{where}: case {run!r}: {exc}") from None
+            cases.append(
+                SweepCase(run, scenario, tuple(values.items()), None if seed is None else label)
+            )
     names = [c.name for c in cases]
     dupes = sorted({n for n in names if names.count(n) > 1})
     if dupes:
         raise SweepError(f"{where}: case name {dupes[0]!r} appears more than once")
     return cases
+
+
+def _grid_seeds(data: dict[str, Any], where: str, max_runs: int) -> tuple[int, ...]:
+    """The grid's top-level ``seeds`` (every case at every seed), or () without it; a ``set``
+    override of ``seed`` alongside is refused (the seeds would overwrite it)."""
+    if "seeds" not in data:
+        return ()
+    seeds = parse_seeds(data["seeds"], max_runs, f"{where}: seeds =")
+    if any(str(o).replace(" ", "").startswith("seed=") for o in data.get("set", [])):
+        raise SweepError(f"{where}: seeds: cannot be combined with 'seed=' in set")
+    return seeds
 
 
 def _safe_name(name: str) -> bool:

@@ -198,14 +198,17 @@ def execute(p: Plan, out_dir: Path, executor: Executor, progress: bool = True) -
 
 
 def summarise(out_dir: Path, p: Plan, results: list[Result] | None = None) -> pd.DataFrame:
-    """One row per case: its grid values, status, metrics and (JAD cases) the scored outcome."""
+    """One row per case: its name, ``base_case`` (the case it replicates at its seed, else its
+    own name), ``seed``, grid values, status, metrics and (JAD cases) the scored outcome."""
     from jadsumo.analysis.outcome import jad_metrics
 
     status = {r["case"]: r for r in results or []}
     rows = []
     for c in p.cases:
         run = out_dir / c.name
-        row: dict[str, Any] = {"case": c.name, **dict(c.values)}
+        row: dict[str, Any] = {"case": c.name, "base_case": c.base_case or c.name}
+        row["seed"] = c.scenario.seed
+        row.update(dict(c.values))
         row["jad"] = c.scenario.jad.enabled
         row["da"] = c.scenario.estimation.method == "ekf"
         row["twin"] = p.twin_of.get(c.name)
