@@ -243,62 +243,6 @@ def parameter_estimates(
     return fig
 
 
-def benefits_chart(summary: pd.DataFrame, threshold_s: float = -6.0) -> Figure:
-    """ΔATT [s/veh] and ΔAFC [ml/veh] without vs with DA per case (paper Fig. 6 style).
-
-    Red labels: a significant deterioration (ΔATT below ``threshold_s``); orange labels: with
-    DA the benefit is smaller than without DA.
-    """
-    fig = Figure(figsize=(11, 4.5), layout="constrained")
-    axes = fig.subplots(1, 2)
-    groups = sorted({c.removesuffix("-da").removesuffix("-noda") for c in summary["case"]})
-    x = np.arange(len(groups))
-    for ax, col, unit in zip(
-        axes, ("delta_att_s", "delta_afc_ml"), ("s/veh", "ml/veh"), strict=True
-    ):
-        vals = {
-            da: [_value(summary, f"{g}-{'da' if da else 'noda'}", col) for g in groups]
-            for da in (False, True)
-        }
-        for k, (da, label) in enumerate(((False, "without DA"), (True, "with DA"))):
-            bars = ax.bar(x + (k - 0.5) * 0.38, vals[da], 0.38, label=label, color=f"C{k}")
-            for i, (b, v) in enumerate(zip(bars, vals[da], strict=True)):
-                if not np.isfinite(v):
-                    continue
-                colour = "k"
-                if col == "delta_att_s" and v < threshold_s:
-                    colour = "red"
-                elif da and np.isfinite(vals[False][i]) and v < vals[False][i]:
-                    colour = "orange"
-                ax.annotate(
-                    f"{v:.1f}",
-                    (b.get_x() + b.get_width() / 2, v),
-                    ha="center",
-                    va="bottom" if v >= 0 else "top",
-                    fontsize=8,
-                    color=colour,
-                )
-        ax.axhline(0, color="k", lw=0.6)
-        if col == "delta_att_s":
-            ax.axhline(threshold_s, color="red", lw=0.6, ls="--")
-        ax.set_xticks(x, [g.removeprefix("paper-") for g in groups])
-        ax.set_ylabel(f"{'ΔATT' if col == 'delta_att_s' else 'ΔAFC (VT-Micro)'} [{unit}]")
-        ax.grid(alpha=0.3, axis="y")
-    axes[0].legend(fontsize=8)
-    fig.suptitle(
-        "Benefits of JAD without and with DA (red: significant deterioration; "
-        "orange: DA improves less than no DA)"
-    )
-    return fig
-
-
-def _value(summary: pd.DataFrame, case: str, col: str) -> float:
-    row = summary[summary["case"] == case]
-    if row.empty or row[col].isna().all():
-        return float("nan")
-    return float(row[col].iloc[0])
-
-
 def sensitivity_chart(summary: pd.DataFrame, threshold_s: float = -6.0) -> Figure:
     """ΔATT over the grid of initial v_fr × ρ_cr,sag, without and with DA (one row per ρ_cr,nor).
 

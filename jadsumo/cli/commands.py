@@ -161,11 +161,18 @@ def _run_plan(args: argparse.Namespace, plan: Plan, out: Path) -> list[dict[str,
 
 
 def cmd_paper(args: argparse.Namespace) -> int:
+    from jadsumo.experiments.grid import MAX_RUNS
+    from jadsumo.experiments.paper import PAPER_SEEDS
     from jadsumo.experiments.report import paper_plan, write_paper_report
+    from jadsumo.experiments.seeds import parse_seeds
 
     _executor(args)  # bad --jobs/--backend fail before anything is resolved
     robustness = not args.no_robustness
-    p = paper_plan(args.sensitivity, robustness, tuple(args.overrides))
+    seeds = PAPER_SEEDS if args.seeds is None else parse_seeds(args.seeds, MAX_RUNS)
+    sens_seeds = None
+    if args.sensitivity_seeds is not None:
+        sens_seeds = parse_seeds(args.sensitivity_seeds, MAX_RUNS, "--sensitivity-seeds")
+    p = paper_plan(args.sensitivity, robustness, tuple(args.overrides), seeds, sens_seeds)
     out: Path = args.out
     if args.dry_run:
         return _dry_run(p, out)

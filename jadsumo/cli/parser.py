@@ -141,6 +141,19 @@ def _add_paper(sub: argparse._SubParsersAction[_Parser]) -> None:
         "each without and with DA (default: %(default)s)",
     )
     p.add_argument(
+        "--seeds",
+        metavar="LIST",
+        help="the seeds every named case runs at, each with its own no-JAD twin: a comma list, "
+        "a range a-b or both (e.g. 1-10 or 1-5,8); default: 101-110, ten seeds no preset or "
+        "test was tuned on",
+    )
+    p.add_argument(
+        "--sensitivity-seeds",
+        metavar="LIST",
+        help="the seeds of the sensitivity grid and the robustness set (same form); default: "
+        "the first 3 of --seeds",
+    )
+    p.add_argument(
         "--no-robustness",
         action="store_true",
         help="skip the robustness runs (loop noise, loop faults, rain; 17 runs)",

@@ -11,11 +11,20 @@ run again (resume); a failed run is reported with its error and does not stop th
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, get_args
 
 import pandas as pd
 
+from jadsumo.analysis.outcome import RunOutcome
+from jadsumo.analysis.replication import format_interval, mean_interval
+from jadsumo.experiments.claims import (
+    HOLDS_SHARE,
+    SIGNIFICANT_DETERIORATION_S,
+    paper_claims,
+    sensitivity_claims,
+)
 from jadsumo.experiments.grid import SweepCase, SweepError
+from jadsumo.experiments.seeds import format_seeds, seeded_name
 from jadsumo.scenario.errors import ScenarioError
 from jadsumo.scenario.loading import load_scenario
 
@@ -28,7 +37,11 @@ PAPER_CASES = (
     "paper-oe-noda",
     "paper-oe-da",
 )
-SIGNIFICANT_DETERIORATION_S = -6.0  # the paper's threshold on ΔATT
+#: the seeds the named cases are reported on by default: 101–110, ten seeds no preset, test or
+#: calibration touched (the presets were tuned on seeds 1–6, the AbV departure on seed 1)
+PAPER_SEEDS = tuple(range(101, 111))
+#: how many of the seeds the sensitivity grid and the robustness set run on by default
+SENSITIVITY_SEED_COUNT = 3
 #: the sensitivity grid of initial values around the proper ones (27.0 m/s, 23.0 / 18.0 veh/km):
 #: v_fr,ini from the OE to the UE value, ρ_cr,sag,ini from the OE value up by the same step
 SENSITIVITY: dict[str, dict[str, tuple[float, ...]]] = {
@@ -53,6 +66,17 @@ class Case:
     name: str
     source: str
     overrides: tuple[str, ...] = ()
+    base_case: str | None = None
+
+
+def replicate(cases: list[Case], seeds: tuple[int, ...]) -> list[Case]:
+    """Every case at every seed (``seed=<s>`` last among its overrides), named
+    ``<case>-s<seed>``, case by case in seed order."""
+    return [
+        Case(seeded_name(c.name, s), c.source, (*c.overrides, f"seed={s}"), c.name)
+        for c in cases
+        for s in seeds
+    ]
 
 
 def resolve(cases: list[Case], common: tuple[str, ...] = ()) -> list[SweepCase]:
@@ -63,7 +87,7 @@ def resolve(cases: list[Case], common: tuple[str, ...] = ()) -> list[SweepCase]:
             s = load_scenario(c.source, [*common, *c.overrides, f"name='{c.name}'"])
         except ScenarioError as exc:
             raise SweepError(f"case {c.name!r}: {exc}") from None
-        out.append(SweepCase(c.name, s))
+        out.append(SweepCase(c.name, s, base_case=c.base_case))
     return out
 
 
@@ -120,6 +144,7 @@ def paper_summary(summary: pd.DataFrame) -> pd.DataFrame:
 
 TABLE_COLUMNS = [
     "case",
+    "seed",
     "v_fr_ini_mps",
     "rho_cr_nor_ini_veh_km",
     "rho_cr_sag_ini_veh_km",
@@ -134,7 +159,17 @@ TABLE_COLUMNS = [
 ]
 
 
-#: RESULTS.md's title, what the numbers mean, and the head of the claims table
+#: the numbers averaged over seeds in RESULTS.md: (column, label, unit)
+MEAN_COLUMNS = (
+    ("delta_att_s", "ΔATT", " s"),
+    ("delta_afc_ml", "ΔAFC", " ml"),
+    ("arrival_error_s", "arrival error", " s"),
+    ("plan_error_s", "plan error", " s"),
+    ("density_rmse_veh_km", "density RMSE", " veh/km"),
+)
+TUNING_SEEDS = frozenset(range(1, 7))  # the seeds the presets were tuned on
+
+#: RESULTS.md's title and what the numbers mean
 _RESULTS_INTRO = [
     "# The paper's experiments on this truth",
     "",
@@ -142,34 +177,99 @@ _RESULTS_INTRO = [
     "[ml/veh] (VT-Micro) over the common vehicle set (inserted in the ATT window, left the",
     "road in both runs); positive = JAD helped. Outcome: `over` = arrived > 30 s late;",
     "`under` = ran into the jam (speed below v_si_min, or planned > 30 s early and braked",
-    "by the queue ahead harder than slow-in does); else `proper`.",
-    "",
-    "| claim of the paper | holds here | numbers |",
-    "|---|---|---|",
+    "by the queue ahead harder than slow-in does); else `proper`. Only `proper` is a",
+    "success; `not-engaged`, `no-jam` and `none` are counted apart and never as success.",
 ]
+
+
+def _seeds_note(named: pd.DataFrame, sens: pd.DataFrame, robust: bool) -> list[str]:
+    """Which seeds the results stand on, and whether any of them is a tuning seed."""
+    seeds = {int(s) for s in named["seed"]} if len(named) else set()
+    other = {int(s) for s in sens["seed"]} if len(sens) else set()
+    rest = "the sensitivity grid" + (" and the robustness set" if robust else "")
+    lines = [
+        "",
+        f"**Seeds.** The named cases on seeds {format_seeds(tuple(seeds))} ({len(seeds)})"
+        + (", " if other else "")
+        + (f"{rest} on {format_seeds(tuple(other))}. " if other else ". ")
+        + "Every seed has its own no-JAD twin (`paper-nojad-s<seed>`). Each claim is "
+        "judged over seeds by the rule beside it: a yes/no claim holds when it holds on at "
+        f"least {HOLDS_SHARE:.0%} of the seeds (a missing run counts as not holding), a number "
+        "when its 95 % Student-t interval over seeds (t·s/√n) lies beyond the bound; DA "
+        "against no DA is the interval of the per-seed difference.",
+    ]
+    tuned = sorted((seeds | other) & TUNING_SEEDS)
+    if tuned:
+        lines += [
+            "",
+            f"**Tuning seeds:** the presets were tuned on seeds 1–6 (the AbV departure on seed "
+            f"1), and {format_seeds(tuple(tuned))} among these are such seeds: read them as "
+            "calibration, not as evidence.",
+        ]
+    else:
+        lines += [
+            "",
+            "The presets were tuned on seeds 1–6 (the AbV departure of 1 830 s on seed 1); "
+            "none of these seeds is one of them.",
+        ]
+    return lines
+
+
+def outcome_table(summary: pd.DataFrame) -> str:
+    """Per case, how many seeds ended in each outcome (``missing``: no outcome scored)."""
+    known = list(get_args(RunOutcome))
+    found = {str(o) for o in summary["outcome"].dropna()} - set(known)
+    kinds = [*known, *sorted(found), "missing"]
+    lines = ["| case | seeds | " + " | ".join(kinds) + " |", "|---" * (len(kinds) + 2) + "|"]
+    for case, rows in summary.groupby("base_case", sort=False):
+        out = rows["outcome"].where(rows["outcome"].notna(), "missing").astype(str)
+        counts = [int((out == k).sum()) for k in kinds]
+        lines.append(f"| {case} | {len(rows)} | " + " | ".join(map(str, counts)) + " |")
+    return "\n".join(lines)
+
+
+def means_table(summary: pd.DataFrame) -> str:
+    """Per case, the mean and 95 % interval over seeds of :data:`MEAN_COLUMNS`."""
+    cols = [c for c in MEAN_COLUMNS if c[0] in summary.columns]
+    head = "| case | " + " | ".join(label for _, label, _ in cols) + " |"
+    lines = [head, "|---" * (len(cols) + 1) + "|"]
+    for case, rows in summary.groupby("base_case", sort=False):
+        cells = [format_interval(mean_interval(list(rows[c])), unit) for c, _, unit in cols]
+        lines.append(f"| {case} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def _per_seed(summary: pd.DataFrame) -> str:
+    cols = [c for c in TABLE_COLUMNS if c in summary.columns]
+    order = {c: k for k, c in enumerate(dict.fromkeys(summary["base_case"]))}
+    rows = summary.assign(_k=summary["base_case"].map(order))
+    rows = rows.sort_values(["_k", "seed"], kind="stable")
+    return str(rows[cols].to_markdown(index=False, floatfmt=".2f"))
 
 
 def results_markdown(
     summary: pd.DataFrame, runs: list[dict[str, Any]], sections: tuple[str, ...] = ()
 ) -> str:
-    """RESULTS.md: which of the paper's claims hold on this truth, with the numbers.
+    """RESULTS.md: which of the paper's claims hold on this truth over seeds, with the numbers.
 
     ``summary`` is :func:`paper_summary`'s table (named cases ``paper-*`` and sensitivity rows
-    ``sens-*``); ``sections`` are further Markdown sections appended (e.g. robustness).
+    ``sens-*``, with ``base_case`` and ``seed``); ``sections`` are further Markdown sections
+    appended (e.g. robustness).
     """
-    sens = summary[summary["case"].str.startswith("sens-")]
-    summary = summary[summary["case"].str.startswith("paper-")]
-    claims = _paper_claims(summary)
-    if len(sens):
-        claims += _sensitivity_claims(sens)
-    lines = [*_RESULTS_INTRO]
-    lines += [f"| {c} | {'yes' if ok else '**no**'} | {n} |" for c, ok, n in claims]
-    cols = [c for c in TABLE_COLUMNS if c in summary.columns]
-    table = summary[cols].to_markdown(index=False, floatfmt=".2f")
-    lines += ["", "## The paper's cases", "", table]
+    sens = summary[summary["base_case"].str.startswith("sens-")]
+    named = summary[summary["base_case"].str.startswith("paper-")]
+    claims = paper_claims(named) + (sensitivity_claims(sens) if len(sens) else [])
+    lines = [*_RESULTS_INTRO, *_seeds_note(named, sens, bool(sections)), ""]
+    lines += ["| claim of the paper | rule | holds here | numbers |", "|---|---|---|---|"]
+    lines += [f"| {c.text} | {c.rule} | {c.verdict()} | {c.numbers} |" for c in claims]
+    lines += ["", "## The paper's cases", "", "Outcomes over seeds:", "", outcome_table(named)]
+    lines += ["", "Mean over seeds [95 % interval]:", "", means_table(named)]
+    lines += ["", "Per seed:", "", _per_seed(named)]
     if len(sens):
         lines += ["", "## Sensitivity grid (initial v_fr, ρ_cr,nor, ρ_cr,sag)", ""]
-        lines += [sens[cols].to_markdown(index=False, floatfmt=".2f")]
+        lines += ["Outcomes over seeds:", "", outcome_table(sens), ""]
+        lines += ["Mean over seeds [95 % interval]:", "", means_table(sens), ""]
+        lines += ["Per seed:", "", _per_seed(sens)]
     for section in sections:
         lines += ["", section.rstrip()]
     lines += [""]
@@ -177,84 +277,3 @@ def results_markdown(
     if failed:
         lines += ["## Failed runs", ""] + [f"- {r['case']}: {r['error']}" for r in failed]
     return "\n".join(lines) + "\n"
-
-
-def _fmt(v: Any, unit: str = "") -> str:
-    return "n/a" if v is None or (isinstance(v, float) and pd.isna(v)) else f"{v:.1f}{unit}"
-
-
-def _paper_claims(summary: pd.DataFrame) -> list[tuple[str, bool, str]]:
-    """The claims about the named cases: (claim, holds here, numbers)."""
-    by = summary.set_index("case")
-
-    def get(case: str, col: str) -> Any:
-        return by.loc[case, col] if case in by.index else None
-
-    noda = summary[~summary["da"]]
-    da = summary[summary["da"]]
-    return [
-        (
-            "Without DA, the UE case fails by running into the jam (underestimated control)",
-            get("paper-ue-noda", "outcome") == "under",
-            f"UE without DA: outcome {get('paper-ue-noda', 'outcome')}, planned "
-            f"{_fmt(get('paper-ue-noda', 'plan_error_s'), ' s')} vs the true end time, held up "
-            f"by the queue {_fmt(get('paper-ue-noda', 'abv_held_up_s'), ' s')}, AbV minimum "
-            f"speed {_fmt(get('paper-ue-noda', 'abv_min_speed_mps'), ' m/s')}",
-        ),
-        (
-            "Without DA, the OE case fails by arriving late (overestimated control)",
-            get("paper-oe-noda", "outcome") == "over",
-            f"OE without DA: outcome {get('paper-oe-noda', 'outcome')}, arrival error "
-            f"{_fmt(get('paper-oe-noda', 'arrival_error_s'), ' s')}",
-        ),
-        (
-            "With DA, UE and OE both end proper",
-            get("paper-ue-da", "outcome") == "proper" and get("paper-oe-da", "outcome") == "proper",
-            f"UE with DA: {get('paper-ue-da', 'outcome')}; OE with DA: "
-            f"{get('paper-oe-da', 'outcome')}",
-        ),
-        (
-            "Without DA, control failures can deteriorate traffic significantly (ΔATT < −6 s)",
-            bool(noda["significant_deterioration"].any()),
-            "ΔATT without DA: "
-            + ", ".join(f"{r.case}: {_fmt(r.delta_att_s, ' s')}" for r in noda.itertuples()),
-        ),
-        (
-            "With DA, no significant deterioration",
-            not bool(da["significant_deterioration"].any()),
-            "ΔATT with DA: "
-            + ", ".join(f"{r.case}: {_fmt(r.delta_att_s, ' s')}" for r in da.itertuples()),
-        ),
-        (
-            "Proper JAD without DA (27.0 / 23.0 / 18.0) is proper (paper Fig. 5(a)-ii)",
-            get("paper-proper-noda", "outcome") == "proper",
-            f"outcome {get('paper-proper-noda', 'outcome')}, arrival error "
-            f"{_fmt(get('paper-proper-noda', 'arrival_error_s'), ' s')}",
-        ),
-        (
-            "Proper JAD reduces travel time (ΔATT > 0)",
-            (get("paper-proper-da", "delta_att_s") or -1.0) > 0,
-            f"ΔATT proper with DA: {_fmt(get('paper-proper-da', 'delta_att_s'), ' s')}",
-        ),
-    ]
-
-
-def _sensitivity_claims(sens: pd.DataFrame) -> list[tuple[str, bool, str]]:
-    """The claims about the sensitivity grid's rows: (claim, holds here, numbers)."""
-    tally = {da: sens[sens["da"] == da]["outcome"].value_counts().to_dict() for da in (False, True)}
-    n_proper = {da: int(tally[da].get("proper", 0)) for da in tally}
-    n_all = {da: int((sens["da"] == da).sum()) for da in tally}
-    worst = {da: sens[sens["da"] == da]["delta_att_s"].min() for da in (False, True)}
-    return [
-        (
-            "Over the sensitivity grid, DA reduces control failures",
-            n_proper[True] > n_proper[False],
-            f"proper without DA: {n_proper[False]}/{n_all[False]} {tally[False]}; with DA: "
-            f"{n_proper[True]}/{n_all[True]} {tally[True]}",
-        ),
-        (
-            "Over the sensitivity grid, DA prevents significant deteriorations",
-            not bool(sens[sens["da"]]["significant_deterioration"].any()),
-            f"worst ΔATT without DA {_fmt(worst[False], ' s')}, with DA {_fmt(worst[True], ' s')}",
-        ),
-    ]

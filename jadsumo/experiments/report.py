@@ -8,8 +8,8 @@ from typing import TYPE_CHECKING
 
 import pandas as pd
 
+from jadsumo.analysis.benefits import benefits_chart
 from jadsumo.analysis.plots import (
-    benefits_chart,
     density_comparison,
     loop_speed_heatmap,
     parameter_estimates,
@@ -17,11 +17,14 @@ from jadsumo.analysis.plots import (
     time_space_diagram,
 )
 from jadsumo.experiments.executors import Result
-from jadsumo.experiments.grid import Plan, plan
+from jadsumo.experiments.grid import MAX_RUNS, Plan, SweepError, plan
 from jadsumo.experiments.paper import (
+    PAPER_SEEDS,
     SENSITIVITY,
+    SENSITIVITY_SEED_COUNT,
     paper_cases,
     paper_summary,
+    replicate,
     resolve,
     results_markdown,
     sensitivity_cases,
@@ -65,13 +68,66 @@ def run_figures(run_dir: Path) -> dict[str, Figure]:
     return figures
 
 
-def paper_plan(sensitivity: str, robustness: bool, overrides: tuple[str, ...]) -> Plan:
-    """The paper set: its named cases, the sensitivity grid at ``sensitivity`` and (if
-    ``robustness``) the robustness set, every case validated (raises on bad overrides)."""
-    specs = paper_cases() + sensitivity_cases(sensitivity)
-    if robustness:
-        specs += robustness_cases()
+def paper_plan(
+    sensitivity: str,
+    robustness: bool,
+    overrides: tuple[str, ...],
+    seeds: tuple[int, ...] = PAPER_SEEDS,
+    sensitivity_seeds: tuple[int, ...] | None = None,
+) -> Plan:
+    """The paper set: its named cases at every seed of ``seeds``, the sensitivity grid at
+    ``sensitivity`` and (if ``robustness``) the robustness set at every seed of
+    ``sensitivity_seeds`` (default: the first :data:`SENSITIVITY_SEED_COUNT` of ``seeds``),
+    every case validated (raises on bad overrides, a ``seed=`` override, or more than
+    :data:`MAX_RUNS` runs)."""
+    if any(o.replace(" ", "").startswith("seed=") for o in overrides):
+        raise SweepError(
+            "--set seed=...: the paper's seeds are --seeds (e.g. --seeds 1-10) and "
+            "--sensitivity-seeds, not --set"
+        )
+    sens_seeds = seeds[:SENSITIVITY_SEED_COUNT] if sensitivity_seeds is None else sensitivity_seeds
+    extra = sensitivity_cases(sensitivity) + (robustness_cases() if robustness else [])
+    named = paper_cases()
+    total = len(named) * len(seeds) + len(extra) * len(sens_seeds)
+    if total > MAX_RUNS:
+        raise SweepError(
+            f"--seeds: the paper set would be {total} runs ({len(named)} cases × {len(seeds)} "
+            f"seeds + {len(extra)} × {len(sens_seeds)} --sensitivity-seeds), more than "
+            f"{MAX_RUNS}; give fewer seeds"
+        )
+    specs = replicate(named, seeds) + replicate(extra, sens_seeds)
     return plan(resolve(specs, overrides))
+
+
+def _fig5(out: Path, p: Plan, named: pd.DataFrame) -> None:
+    """Fig. 5 of each named case at the first seed (``fig5_<case>.png``)."""
+    if named.empty:
+        return
+    first = int(named["seed"].iloc[0])
+    for row in named[named["seed"] == first].itertuples():
+        run = out / str(row.case)
+        if not (run / "metrics.json").is_file():
+            continue
+        s = load_scenario(run / "scenario.toml")
+        fig = time_space_diagram(
+            pd.read_parquet(run / "trajectories.parquet"), s, loop_chainages(s),
+            predictions=pd.read_parquet(run / "predictions.parquet"),
+            twin_traj=pd.read_parquet(out / p.twin_of[str(row.case)] / "trajectories.parquet"),
+        )  # fmt: skip
+        save_figure(fig, out / f"fig5_{row.base_case}.png", 120)
+
+
+def _over_seeds(rows: pd.DataFrame) -> pd.DataFrame:
+    """One row per case: the mean ΔATT over its seeds and its most frequent outcome."""
+
+    def one(g: pd.DataFrame) -> pd.Series:
+        first = g.iloc[0].copy()
+        first["delta_att_s"] = pd.to_numeric(g["delta_att_s"], errors="coerce").mean()
+        modes = g["outcome"].dropna().mode()
+        first["outcome"] = modes.iloc[0] if len(modes) else None
+        return first
+
+    return pd.DataFrame([one(g) for _, g in rows.groupby("base_case", sort=False)])
 
 
 def write_paper_report(
@@ -81,22 +137,14 @@ def write_paper_report(
     path of ``RESULTS.md``."""
     summary = paper_summary(summarise(out, p, runs))
     write_summary(out, summary, runs)
-    for case in summary["case"]:
-        run = out / case
-        if not case.startswith("paper-") or not (run / "metrics.json").is_file():
-            continue
-        s = load_scenario(run / "scenario.toml")
-        fig = time_space_diagram(
-            pd.read_parquet(run / "trajectories.parquet"), s, loop_chainages(s),
-            predictions=pd.read_parquet(run / "predictions.parquet"),
-            twin_traj=pd.read_parquet(out / p.twin_of[case] / "trajectories.parquet"),
-        )  # fmt: skip
-        save_figure(fig, out / f"fig5_{case}.png", 120)
-    named = summary[summary["case"].str.startswith("paper-")]
+    named = summary[summary["base_case"].str.startswith("paper-")]
+    _fig5(out, p, named)
     save_figure(benefits_chart(named), out / "fig6_benefits.png", 150)
-    if summary["case"].str.startswith("sens-").any():
+    sens = summary[summary["base_case"].str.startswith("sens-")]
+    if len(sens):
         levels = SENSITIVITY[sensitivity]["ctm.rho_cr_nor_veh_km"]
-        on_grid = summary[summary["rho_cr_nor_ini_veh_km"].isin(levels)]
+        rows = pd.concat([sens, named[named["seed"].isin(set(sens["seed"]))]])
+        on_grid = _over_seeds(rows[rows["rho_cr_nor_ini_veh_km"].isin(levels)])
         save_figure(sensitivity_chart(on_grid), out / "fig_sensitivity.png", 130)
     sections: tuple[str, ...] = ()
     if robustness:

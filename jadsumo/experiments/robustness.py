@@ -24,7 +24,8 @@ from typing import Any
 
 import pandas as pd
 
-from jadsumo.experiments.paper import PAPER_BASELINE, SIGNIFICANT_DETERIORATION_S, Case
+from jadsumo.experiments.claims import SIGNIFICANT_DETERIORATION_S
+from jadsumo.experiments.paper import PAPER_BASELINE, Case
 from jadsumo.scenario.schema import Estimation
 
 __all__ = [
@@ -202,11 +203,16 @@ def robustness_summary(summary: pd.DataFrame) -> pd.DataFrame:
     """
     cat = _catalogue()
     jad = [n for n, (_, meta) in cat.items() if meta.group != "baseline"]
-    rows = summary[summary["case"].isin(jad) & summary["outcome"].notna()].copy()
-    rows["group"] = [cat[c][1].group for c in rows["case"]]
-    rows["what"] = [cat[c][1].what for c in rows["case"]]
+    base = summary["base_case"] if "base_case" in summary.columns else summary["case"]
+    rows = summary[base.isin(jad) & summary["outcome"].notna()].copy()
+    rows["base_case"] = base[rows.index]
+    rows["group"] = [cat[c][1].group for c in rows["base_case"]]
+    rows["what"] = [cat[c][1].what for c in rows["base_case"]]
     order = {name: k for k, name in enumerate(jad)}
-    return rows.sort_values("case", key=lambda c: c.map(order)).reset_index(drop=True)
+    rows["_order"] = rows["base_case"].map(order)
+    keys = ["_order", "seed"] if "seed" in rows.columns else ["_order"]
+    rows = rows.sort_values(keys, kind="stable").drop(columns="_order")
+    return rows.reset_index(drop=True)
 
 
 def robustness_markdown(summary: pd.DataFrame) -> str:
@@ -260,5 +266,14 @@ def robustness_markdown(summary: pd.DataFrame) -> str:
     else:
         da = summary[summary["da"].astype(bool)]
     n_ok = int((da["outcome"] == "proper").sum()) if len(da) else 0
-    lines += ["", f"JAD with DA ends proper in {n_ok} of {len(da)} cases.", ""]
+    lines += ["", f"JAD with DA ends proper in {n_ok} of {len(da)} cases{_by_seed(da)}.", ""]
     return "\n".join(lines)
+
+
+def _by_seed(da: pd.DataFrame) -> str:
+    """With several seeds: how many runs of each case ended proper (only ``proper`` counts)."""
+    if "seed" not in da.columns or da["seed"].nunique() < 2:
+        return ""
+    per = da.groupby("base_case", sort=False)["outcome"]
+    counts = [f"{c} {int((o == 'proper').sum())}/{len(o)}" for c, o in per]
+    return f" (cases × seeds {da['seed'].nunique()}; proper per case: {', '.join(counts)})"

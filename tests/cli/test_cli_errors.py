@@ -42,6 +42,10 @@ def _fixture_files(root: Path) -> None:
         "grid_bad_value.toml": '[grid]\n"driver.v_des_mps" = [30.0, 500.0]\n',
         "grid_bad_base.toml": 'base = "nope"\n[grid]\nseed = [1]\n',
         "grid_both.toml": "[grid]\nseed = [1]\n[[cases]]\nseed = 2\n",
+        "grid_seeds_bad.toml": 'seeds = "1-"\n[grid]\n"driver.T_s" = [1.2]\n',
+        "grid_seeds_bool.toml": 'seeds = [1, true]\n[grid]\n"driver.T_s" = [1.2]\n',
+        "grid_seeds_seed.toml": "seeds = [1, 2]\n[grid]\nseed = [1]\n",
+        "grid_seeds_many.toml": 'seeds = "1-300"\n[grid]\n"driver.T_s" = [1.2, 1.3]\n',
     }
     for name, body in grids.items():
         (root / name).write_text(body, encoding="utf-8")
@@ -128,6 +132,10 @@ BAD = [
     (["sweep", "grid_bad_value.toml"], "case 'v_des_mps-500.0': driver.v_des_mps = 500.0"),
     (["sweep", "grid_bad_base.toml"], "unknown preset 'nope'"),
     (["sweep", "grid_both.toml"], "give exactly one of [grid] (cartesian) or [[cases]] (a list)"),
+    (["sweep", "grid_seeds_bad.toml"], "grid_seeds_bad.toml: seeds = '1-': expected positive"),
+    (["sweep", "grid_seeds_bool.toml"], "seeds = [1, True]: expected positive integers as a"),
+    (["sweep", "grid_seeds_seed.toml"], "seeds: cannot be combined with seed in [grid] or [[cas"),
+    (["sweep", "grid_seeds_many.toml"], "the grid holds 600 cases, more than --max-runs 500"),
     (["sweep", "grid_ok.toml", "--jobs", "0"], "--jobs 0: must be >= 1"),
     (["sweep", "grid_ok.toml", "--address", "auto"], "--address 'auto': only with --backend ray"),
     (
@@ -141,7 +149,17 @@ BAD = [
     ),
     # paper, net, bench, the command itself
     (["paper", "--jobs", "0"], "--jobs 0: must be >= 1"),
-    (["paper", "--set", "seed=-1"], "case 'paper-nojad': seed = -1: must be in [0, 2147483647]"),
+    (["paper", "--set", "seed=-1"], "--set seed=...: the paper's seeds are --seeds (e.g. --se"),
+    (["paper", "--set", "driver.T_s=-1"], "case 'paper-nojad-s101': driver.T_s = -1.0: must be in"),
+    (["paper", "--seeds", "0"], "--seeds '0': seed 0 is not in [1, 2147483647]"),
+    (["paper", "--seeds", ""], "--seeds '': expected positive integers as a comma list, a range"),
+    (["paper", "--seeds", "1-x"], "--seeds '1-x': expected positive integers as a comma list"),
+    (["paper", "--seeds", "1.5"], "--seeds '1.5': expected positive integers as a comma list"),
+    (["paper", "--seeds", "5-1"], "--seeds '5-1': range 5-1 goes down; write 1-5"),
+    (["paper", "--seeds", "1-5,3"], "--seeds '1-5,3': seed 3 appears more than once"),
+    (["paper", "--seeds", "1-10000000000"], "'1-10000000000': 10000000000 seeds, at most 500"),
+    (["paper", "--seeds", "1-80"], "--seeds: the paper set would be 653 runs (7 cases × 80 seeds"),
+    (["paper", "--sensitivity-seeds", "a"], "--sensitivity-seeds 'a': expected positive integers"),
     (["paper", "--sensitivity", "huge"], "argument --sensitivity: invalid choice: 'huge'"),
     (["net", "--set", "road.sag_end_m=20000"], "road.sag_end_m = 20000.0"),
     (["bench", "--repeat", "0"], "--repeat 0: must be >= 1"),

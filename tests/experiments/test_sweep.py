@@ -70,6 +70,56 @@ def test_explicit_cases_with_names_and_common_overrides(tmp_path: Path) -> None:
     assert cases[0].scenario.driver.v_des_mps == 25.0 and cases[1].scenario.driver.T_s == 1.5
 
 
+def test_seeds_run_every_case_at_every_seed_each_with_its_own_twin(tmp_path: Path) -> None:
+    for seeds in ("1-2,7", [1, 2, 7]):
+        cases = expand_grid(
+            {"base": "paper-proper-da", "seeds": seeds, "grid": {"ctm.v_fr_mps": [24.0, 30.0]}},
+            Path("."),
+        )
+        assert [c.name for c in cases] == [
+            "v_fr_mps-24.0-s1", "v_fr_mps-24.0-s2", "v_fr_mps-24.0-s7",
+            "v_fr_mps-30.0-s1", "v_fr_mps-30.0-s2", "v_fr_mps-30.0-s7",
+        ]  # fmt: skip
+        assert [c.scenario.seed for c in cases] == [1, 2, 7, 1, 2, 7]
+        assert {c.base_case for c in cases} == {"v_fr_mps-24.0", "v_fr_mps-30.0"}
+    p = plan(cases)
+    # one twin per seed (the truth differs by seed), shared by both v_fr values
+    twins = {c.scenario.seed: p.twin_of[c.name] for c in cases}
+    assert len(set(twins.values())) == 3 and len(p.runs) == 6 + 3
+    for c in cases:
+        assert p.twin_of[c.name] == twins[c.scenario.seed]
+    runs = {r.name: r.scenario for r in p.runs}
+    assert [runs[twins[s]].seed for s in (1, 2, 7)] == [1, 2, 7]
+    summary = summarise(tmp_path, p)  # nothing ran: the columns are there all the same
+    assert list(summary.columns[:3]) == ["case", "base_case", "seed"]
+    assert list(summary["seed"]) == [1, 2, 7, 1, 2, 7]
+    assert list(summary["base_case"])[:3] == ["v_fr_mps-24.0"] * 3
+    # a sweep without seeds: names as before, the seed column from each case's scenario
+    plain = expand_grid({"base": "default", "grid": {"seed": [4, 5]}}, Path("."))
+    s = summarise(tmp_path, plan(plain))
+    assert list(s["case"]) == list(s["base_case"]) == ["seed-4", "seed-5"]
+    assert list(s["seed"]) == [4, 5]
+
+
+def test_paper_seeds_give_one_twin_per_seed_and_default_to_reporting_seeds() -> None:
+    from jadsumo.experiments.report import paper_plan
+
+    p = paper_plan("none", False, (), (3, 8))
+    assert {c.name: p.twin_of.get(c.name) for c in p.cases if c.base_case == "paper-ue-da"} == {
+        "paper-ue-da-s3": "paper-nojad-s3",
+        "paper-ue-da-s8": "paper-nojad-s8",
+    }
+    assert len(p.runs) == len(p.cases) == 14  # each seed's paper-nojad is its twin
+    runs = {r.name: r.scenario for r in p.runs}
+    assert runs["paper-oe-noda-s8"].seed == runs["paper-nojad-s8"].seed == 8
+    default = paper_plan("small", True, ())
+    seeds = {c.scenario.seed for c in default.cases}
+    assert seeds == set(range(101, 111)) and not seeds & set(range(1, 7))  # no tuning seed
+    sens = {c.scenario.seed for c in default.cases if not c.name.startswith("paper-")}
+    assert sens == {101, 102, 103}
+    assert len(default.runs) == 7 * 10 + (14 + 17) * 3
+
+
 BAD_GRIDS = [
     ('[grid]\n"ctm.v_fr" = [1.0]\n', "ctm.v_fr: unknown field; allowed in [ctm]"),
     ('[grid]\n"nosuch.key" = [1.0]\n', "nosuch.key: unknown field; sections are"),
@@ -119,7 +169,7 @@ def test_bad_grid_is_one_clear_line_exit_2_nothing_written(
         (["sweep", "G", "--address", "auto"], "--address 'auto': only with --backend ray"),
         (["sweep", "G", "--backend", "spark"], "argument --backend: invalid choice: 'spark'"),
         (["paper", "--sensitivity", "huge"], "argument --sensitivity: invalid choice: 'huge'"),
-        (["paper", "--set", "ctm.v_fr_mps=99.0"], "case 'paper-nojad': ctm.v_fr_mps = 99.0"),
+        (["paper", "--set", "ctm.v_fr_mps=99.0"], "case 'paper-nojad-s101': ctm.v_fr_mps = 99.0"),
         (["paper", "--jobs", "-1"], "--jobs -1: must be >= 1"),
     ],
 )

@@ -1,0 +1,111 @@
+"""Fig. 6: the benefits of JAD (ΔATT, ΔAFC) without and with DA per case, over seeds.
+
+Bars are the mean over seeds, error bars the 95 % Student-t interval
+(:mod:`jadsumo.analysis.replication`), and each seed's value is drawn as a dot over its bar;
+with one seed there is neither an interval nor dots, only the bar. Takes a table, returns a
+matplotlib Figure (no file I/O).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+from matplotlib.axes import Axes
+from matplotlib.figure import Figure
+
+from jadsumo.analysis.replication import Interval, finite_or_nan, mean_interval
+
+WIDTH = 0.38
+
+
+def case_values(summary: pd.DataFrame, case: str, col: str) -> list[float]:
+    """The per-seed values of ``col`` for ``case`` (its ``base_case``), in seed order."""
+    key = "base_case" if "base_case" in summary.columns else "case"
+    rows = summary[summary[key] == case]
+    if "seed" in rows.columns:
+        rows = rows.sort_values("seed", kind="stable")
+    if rows.empty or col not in rows.columns:
+        return []
+    return finite_or_nan(rows[col].tolist())
+
+
+def benefits_chart(summary: pd.DataFrame, threshold_s: float = -6.0) -> Figure:
+    """ΔATT [s/veh] and ΔAFC [ml/veh] without vs with DA per case (paper Fig. 6 style).
+
+    ``summary``: one row per run with ``case`` (or ``base_case`` for runs replicated over
+    seeds, with ``seed``), ``delta_att_s`` and ``delta_afc_ml``; case names end in ``-da`` or
+    ``-noda``. Red labels: a significant deterioration (mean ΔATT below ``threshold_s``);
+    orange labels: with DA the mean benefit is smaller than without DA.
+    """
+    key = "base_case" if "base_case" in summary.columns else "case"
+    fig = Figure(figsize=(11, 4.5), layout="constrained")
+    axes = fig.subplots(1, 2)
+    groups = sorted({c.removesuffix("-da").removesuffix("-noda") for c in summary[key]})
+    x = np.arange(len(groups))
+    n_seeds = 1
+    for ax, col, unit in zip(
+        axes, ("delta_att_s", "delta_afc_ml"), ("s/veh", "ml/veh"), strict=True
+    ):
+        stats: dict[bool, list[Interval]] = {}
+        for k, (da, label) in enumerate(((False, "without DA"), (True, "with DA"))):
+            values = [case_values(summary, f"{g}-{'da' if da else 'noda'}", col) for g in groups]
+            stats[da] = [mean_interval(v) for v in values]
+            n_seeds = max([n_seeds, *(iv.n for iv in stats[da])])
+            _bars(ax, x + (k - 0.5) * WIDTH, values, stats[da], label, f"C{k}")
+        _labels(ax, x, stats, col, threshold_s)
+        ax.axhline(0, color="k", lw=0.6)
+        if col == "delta_att_s":
+            ax.axhline(threshold_s, color="red", lw=0.6, ls="--")
+        ax.set_xticks(x, [g.removeprefix("paper-") for g in groups])
+        ax.set_ylabel(f"{'ΔATT' if col == 'delta_att_s' else 'ΔAFC (VT-Micro)'} [{unit}]")
+        ax.grid(alpha=0.3, axis="y")
+    axes[0].legend(fontsize=8)
+    over = f"mean over {n_seeds} seeds, 95 % interval, dots: seeds; " if n_seeds > 1 else ""
+    fig.suptitle(
+        f"Benefits of JAD without and with DA ({over}red: significant deterioration; "
+        "orange: DA improves less than no DA)"
+    )
+    return fig
+
+
+def _bars(
+    ax: Axes, xs: np.ndarray, values: list[list[float]], ivs: list[Interval], label: str, c: str
+) -> None:
+    """The bars at the means, their intervals and the seeds' dots."""
+    means = [iv.mean for iv in ivs]
+    ax.bar(xs, means, WIDTH, label=label, color=c)
+    half = [iv.half_width if iv.has_interval else np.nan for iv in ivs]
+    if np.isfinite(half).any():
+        ax.errorbar(xs, means, yerr=np.nan_to_num(half), fmt="none", ecolor="k", capsize=3, lw=1)
+    for x0, v in zip(xs, values, strict=True):
+        pts = [p for p in v if np.isfinite(p)]
+        if len(pts) < 2:
+            continue
+        jitter = np.linspace(-0.25, 0.25, len(pts)) * WIDTH
+        ax.scatter(x0 + jitter, pts, s=9, color="k", alpha=0.6, zorder=3, linewidths=0)
+
+
+def _labels(
+    ax: Axes, x: np.ndarray, stats: dict[bool, list[Interval]], col: str, threshold_s: float
+) -> None:
+    """The mean above (below) each bar's interval, coloured as the docstring says."""
+    for k, da in enumerate((False, True)):
+        for i, iv in enumerate(stats[da]):
+            v = iv.mean
+            if not np.isfinite(v):
+                continue
+            colour = "k"
+            if col == "delta_att_s" and v < threshold_s:
+                colour = "red"
+            elif da and np.isfinite(stats[False][i].mean) and v < stats[False][i].mean:
+                colour = "orange"
+            reach = iv.half_width if iv.has_interval else 0.0
+            y = v + reach if v >= 0 else v - reach
+            ax.annotate(
+                f"{v:.1f}",
+                (x[i] + (k - 0.5) * WIDTH, y),
+                ha="center",
+                va="bottom" if v >= 0 else "top",
+                fontsize=8,
+                color=colour,
+            )

@@ -1,0 +1,59 @@
+"""Fig. 6 over seeds: bars at the means, error bars the 95 % interval, one dot per seed; with
+one seed only the bars, as before."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+from matplotlib.collections import LineCollection, PathCollection
+from scipy import stats
+
+from jadsumo.analysis.benefits import benefits_chart
+
+
+def _summary(seeds: list[int]) -> pd.DataFrame:
+    rng = np.random.default_rng(6)
+    rows = []
+    for case in ("paper-proper-noda", "paper-proper-da", "paper-oe-noda", "paper-oe-da"):
+        for s in seeds:
+            rows.append({"case": f"{case}-s{s}", "base_case": case, "seed": s,
+                         "delta_att_s": float(rng.normal(-20 if case == "paper-oe-noda" else 1)),
+                         "delta_afc_ml": float(rng.normal(3.0))})  # fmt: skip
+    return pd.DataFrame(rows)
+
+
+def test_bars_are_means_and_error_bars_the_t_interval() -> None:
+    summary = _summary([101, 102, 103, 104, 105])
+    ax = benefits_chart(summary).axes[0]
+    bars = sorted(ax.patches, key=lambda b: b.get_x())  # x: oe-noda, oe-da, proper-noda, ...
+    order = ["paper-oe-noda", "paper-oe-da", "paper-proper-noda", "paper-proper-da"]
+    for bar, case in zip(bars, order, strict=True):
+        x = summary[summary["base_case"] == case]["delta_att_s"].to_numpy()
+        assert bar.get_height() == pytest.approx(x.mean())
+    errs = [c for c in ax.collections if isinstance(c, LineCollection)]  # without / with DA
+    halves = sorted(
+        float(seg[1][1] - seg[0][1]) / 2 for e in errs for seg in e.get_segments()
+    )  # one vertical segment per bar: mean ± half-width
+    want = sorted(
+        stats.t.ppf(0.975, 4) * stats.sem(summary[summary["base_case"] == c]["delta_att_s"])
+        for c in order
+    )
+    assert halves == pytest.approx(want)
+    dots = [c for c in ax.collections if isinstance(c, PathCollection)]
+    assert sum(len(d.get_offsets()) for d in dots) == len(summary)  # one dot per run
+    got = sorted(float(y) for d in dots for _, y in d.get_offsets())
+    assert got == pytest.approx(sorted(summary["delta_att_s"]))
+
+
+def test_one_seed_is_bars_only() -> None:
+    summary = _summary([1])
+    fig = benefits_chart(summary)
+    ax = fig.axes[0]
+    assert not [c for c in ax.collections if isinstance(c, (LineCollection, PathCollection))]
+    heights = sorted(b.get_height() for b in ax.patches)
+    assert heights == pytest.approx(sorted(summary["delta_att_s"]))
+    # the table without seeds (one row per case, as before) draws the same bars
+    old = summary.drop(columns=["base_case", "seed"]).assign(case=summary["base_case"])
+    again = sorted(b.get_height() for b in benefits_chart(old).axes[0].patches)
+    assert again == pytest.approx(heights)
