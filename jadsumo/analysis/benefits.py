@@ -60,10 +60,10 @@ def benefits_chart(summary: pd.DataFrame, threshold_s: float = -6.0) -> Figure:
         ax.set_ylabel(f"{'ΔATT' if col == 'delta_att_s' else 'ΔAFC (VT-Micro)'} [{unit}]")
         ax.grid(alpha=0.3, axis="y")
     axes[0].legend(fontsize=8)
-    over = f"mean over {n_seeds} seeds, 95 % interval, dots: seeds; " if n_seeds > 1 else ""
+    over = f"\nmean over {n_seeds} seeds, 95 % interval, dots: the seeds" if n_seeds > 1 else ""
     fig.suptitle(
-        f"Benefits of JAD without and with DA ({over}red: significant deterioration; "
-        "orange: DA improves less than no DA)"
+        "Benefits of JAD without and with DA (red: significant deterioration; "
+        f"orange: DA improves less than no DA){over}"
     )
     return fig
 

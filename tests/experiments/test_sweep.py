@@ -396,35 +396,67 @@ def test_robustness_cases_are_scored_against_their_own_truths() -> None:
     assert p.twin_of["rob-dropout-sag"] == "paper-nojad"
 
 
+PAPER_SHORT = ["duration_s=2700.0", "jad.abv_depart_s=900.0",
+               "demand.time_s=[0.0, 300.0, 540.0, 1380.0, 1500.0, 2700.0]",
+               "demand.flow_veh_h=[1200.0, 1200.0, 2200.0, 2200.0, 1000.0, 1000.0]"]  # fmt: skip
+
+
+def check_paper_dir(out: Path, seeds: tuple[int, ...]) -> None:
+    """What `jadsumo paper --seeds` wrote into ``out``: every case at every seed scored against
+    that seed's twin, the per-seed table and the means in RESULTS.md from the runs' own
+    metrics, and the figures."""
+    from jadsumo.analysis.outcome import jad_metrics
+    from jadsumo.analysis.replication import format_interval, mean_interval
+
+    summary = pd.read_csv(out / "summary.csv")
+    cases = [c.name for c in paper_cases()[1:]]
+    assert sorted(summary["case"]) == sorted(f"{c}-s{s}" for c in cases for s in seeds)
+    assert sorted(set(summary["base_case"])) == sorted(cases)
+    assert (summary["twin"] == "paper-nojad-s" + summary["seed"].astype(str)).all()
+    assert summary["outcome"].isin(["proper", "under", "over"]).all()
+    text = (out / "RESULTS.md").read_text()
+    assert "| claim of the paper | rule | holds here | numbers |" in text
+    assert "With DA, UE and OE both end proper | holds on ≥ 90% of seeds |" in text
+    for row in summary.itertuples():
+        run = out / row.case
+        assert load_scenario(run / "scenario.toml").seed == row.seed
+        twin = load_scenario(out / row.twin / "scenario.toml")
+        assert twin.seed == row.seed and not twin.jad.enabled
+        m = json.loads((run / "metrics.json").read_text())
+        line = next(ln for ln in text.splitlines() if ln.startswith(f"| {row.case} "))
+        cells = [c.strip() for c in line.strip("|").split("|")]
+        assert cells[1] == str(row.seed) and row.outcome in cells, line
+        j = jad_metrics(load_scenario(run / "scenario.toml"), run, out / row.twin)
+        assert j["outcome"] == row.outcome  # scored against this seed's own twin
+        assert f"{j['delta_att_s']:.2f}" in cells and f"{j['plan_error_s']:.2f}" in cells, line
+        assert m["collisions"] == 0
+    for case in cases:
+        att = summary[summary["base_case"] == case].sort_values("seed")["delta_att_s"]
+        line = next(ln for ln in text.splitlines() if ln.startswith(f"| {case} | ")
+                    and "(n = " in ln)  # fmt: skip
+        assert format_interval(mean_interval(list(att)), " s") in line, line
+    for fig in ["fig6_benefits.png", *(f"fig5_{c}.png" for c in cases)]:
+        assert (out / fig).stat().st_size > 10_000, fig
+    assert [p.name for p in out.glob(".*")] == [MARKER]  # no temporary left
+
+
 @pytest.mark.sumo
 def test_paper_command_end_to_end_on_a_short_truth(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    """`jadsumo paper` on the ci-breakdown truth (every case shortened the same way): the
-    summary, the figures and RESULTS.md are written; a re-run runs nothing."""
-    short = ["duration_s=2700.0", "jad.abv_depart_s=900.0",
-             "demand.time_s=[0.0, 300.0, 540.0, 1380.0, 1500.0, 2700.0]",
-             "demand.flow_veh_h=[1200.0, 1200.0, 2200.0, 2200.0, 1000.0, 1000.0]"]  # fmt: skip
+    """`jadsumo paper --seeds 1-2` on the ci-breakdown truth (every case shortened the same
+    way): each seed with its own twin, the summary, the figures and RESULTS.md are written; a
+    re-run runs nothing."""
     out = tmp_path / "paper"
-    argv = ["paper", "--out", str(out), "--sensitivity", "none", "--no-robustness",
-            "--no-progress", *(a for s in short for a in ("--set", s))]  # fmt: skip
+    argv = ["paper", "--out", str(out), "--seeds", "1-2", "--sensitivity", "none",
+            "--no-robustness", "--no-progress", *(a for s in PAPER_SHORT for a in ("--set", s))]  # fmt: skip
     assert main(argv) == 0
-    summary = pd.read_csv(out / "summary.csv")
-    assert sorted(summary["case"]) == sorted(c.name for c in paper_cases()[1:])
-    assert summary["outcome"].isin(["proper", "under", "over"]).all()
-    assert (summary["twin"] == "paper-nojad").all()
-    assert summary["delta_att_s"].notna().all()
-    text = (out / "RESULTS.md").read_text()
-    assert "| claim of the paper | holds here | numbers |" in text
-    assert "With DA, UE and OE both end proper" in text
-    for fig in ["fig6_benefits.png", *(f"fig5_{c}.png" for c in summary["case"])]:
-        assert (out / fig).stat().st_size > 10_000, fig
-    assert [p.name for p in out.glob(".*")] == [MARKER]  # no temporary left
+    check_paper_dir(out, (1, 2))
     capsys.readouterr()
-    stamp = (out / "paper-nojad" / "metrics.json").stat().st_mtime_ns
+    stamp = (out / "paper-nojad-s1" / "metrics.json").stat().st_mtime_ns
     assert main(argv) == 0
-    assert capsys.readouterr().out.count("skipped (complete)") == 7
-    assert (out / "paper-nojad" / "metrics.json").stat().st_mtime_ns == stamp
+    assert capsys.readouterr().out.count("skipped (complete)") == 14
+    assert (out / "paper-nojad-s1" / "metrics.json").stat().st_mtime_ns == stamp
 
 
 class _Recorder:
