@@ -1,5 +1,5 @@
-<?xml version='1.0' encoding='UTF-8'?>
-<additional>
+<?xml version="1.0" encoding="UTF-8"?>
+<additional xmlns:xsi="http://www.w3.org/2001/XMLSchema-instance" xsi:noNamespaceSchemaLocation="http://sumo.dlr.de/xsd/additional_file.xsd">
     <inductionLoop id="loop_00000" lane="road_0" pos="10.0001" period="60" file="NUL"/>
     <inductionLoop id="loop_00500" lane="road_0" pos="500.0062" period="60" file="NUL"/>
     <inductionLoop id="loop_01000" lane="road_0" pos="1000.0125" period="60" file="NUL"/>

@@ -26,7 +26,6 @@
     </junctions>
 
     <report>
-        <xml-validation value="never"/>
         <no-warnings value="true"/>
     </report>
 

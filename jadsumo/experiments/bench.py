@@ -2,7 +2,7 @@
 
 For every step size the same network, routes (same demand, seed and horizon) are run
 
-* (a) ``plain-sumo``: the ``sumo`` binary, SUMO's own IDM drives every vehicle (``idmStepping`` =
+* (a) ``plain-sumo``: the ``sumo`` binary, SUMO's own IDM drives every vehicle (``stepping`` =
   step, so one IDM iteration per step); loops as in a run;
 * (b) ``jadsumo``: the co-simulation with the IDM+ truth imposed through libsumo, recording
   trajectories as a run does;

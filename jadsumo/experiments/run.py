@@ -35,6 +35,7 @@ from jadsumo.scenario.schema import Scenario
 from jadsumo.sim.clock import simulate
 from jadsumo.sim.network import build_network, demand_arrivals, loop_ids
 from jadsumo.sim.sumo import sumo_command
+from jadsumo.sim.sumo_files import SUMO_DIR, SumoOutputs, write_sumocfg
 
 
 def provenance(command: list[str], run_dir: Path) -> dict[str, Any]:
@@ -101,8 +102,11 @@ def run_scenario(
 def _execute(scenario: Scenario, tmp: Path, progress: bool) -> dict[str, Any]:
     """One simulation with its estimator (and controller), all files written into ``tmp``."""
     wall0 = time.perf_counter()
-    files = build_network(scenario, tmp / "net")
-    command = sumo_command(scenario, files.net, files.routes, files.loops)
+    outputs = SumoOutputs(tmp / SUMO_DIR, scenario.output.fcd_period_s)
+    outputs.folder.mkdir()
+    files = build_network(scenario, tmp / "net", outputs.loop_file(tmp / "net"))
+    command = sumo_command(scenario, files.net, files.routes, files.loops, extra=outputs.options())
+    write_sumocfg(command, outputs.sumocfg, scenario.name)
     estimation = PeriodicEstimation(scenario)
     jad = JADController(scenario, estimation) if scenario.jad.enabled else None
     rec, stats, timings = simulate(

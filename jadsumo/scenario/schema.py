@@ -192,6 +192,8 @@ class Output:
     """What the recorder keeps, and the window of the travel metrics."""
 
     trajectory_period_s: float = 1.0
+    # SUMO's own FCD (--fcd-output RUN/sumo/fcd.parquet) every this many seconds; 0 = off
+    fcd_period_s: float = 0.0
     # insertion-time window [t0, t1) [s] of the vehicles ATT, AFC, TTS and delay are taken
     # over (jadsumo.analysis.travel); [] = automatic: from 0 to the last insertion that left the
     # road

@@ -129,10 +129,20 @@ def validate_jad(s: Scenario) -> None:
 
 
 def validate_output(s: Scenario) -> None:
-    """``[output]``: the trajectory period on the truth step, the ATT window inside the run."""
+    """``[output]``: the trajectory and FCD periods on SUMO's step, the ATT window in the run."""
     o = s.output
     positive("output.trajectory_period_s", o.trajectory_period_s, s.duration_s)
     on_sumo_step("output.trajectory_period_s", o.trajectory_period_s, s)
+    step, step_name = s.sumo_step_s, "sumo.step_s" if s.sumo.step_s else "driver.step_s"
+    if o.fcd_period_s != 0.0 and not (
+        o.fcd_period_s <= s.duration_s and is_multiple(o.fcd_period_s, step)
+    ):
+        fail(
+            "output.fcd_period_s",
+            o.fcd_period_s,
+            f"must be 0 (no FCD) or a whole multiple of {step_name} = {step:g} in "
+            f"(0, duration_s = {s.duration_s:g}]",
+        )
     w = o.att_window_s
     if w and not (len(w) == 2 and 0.0 <= w[0] < w[1] <= s.duration_s):
         fail(

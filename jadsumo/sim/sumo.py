@@ -63,6 +63,8 @@ def sumo_command(
     Euler position update (SUMO's default): a vehicle whose speed is set to v moves v·Δt.
     No teleports (``--time-to-teleport -1``): a jam must not dissolve by teleporting vehicles.
     Collisions are only counted (``warn``) and only real overlaps count (min-gap factor 0).
+    SUMO's warnings stay on (a run sends them to its ``sumo/sumo.log``) and its XML inputs are
+    validated against their schemas (SUMO's default, ``--xml-validation local``).
     """
     return [
         sumo_binary(gui),
@@ -88,11 +90,7 @@ def sumo_command(
         "0",
         "--default.speeddev",
         "0",
-        "--xml-validation",
-        "never",
         "--no-step-log",
-        "true",
-        "--no-warnings",
         "true",
         "--duration-log.disable",
         "true",

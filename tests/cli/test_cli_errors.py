@@ -60,6 +60,10 @@ BAD = [
     (["run", "--set", "driver.T_s=-1"], "driver.T_s = -1.0: must be in (0, 10]"),
     (["run", "--set", "driver.step_s=0"], "driver.step_s = 0.0: must be in (0, 1]"),
     (["run", "--set", "seed=-1"], "seed = -1: must be in [0, 2147483647]"),
+    (
+        ["run", "--set", "output.fcd_period_s=0.05"],
+        "output.fcd_period_s = 0.05: must be 0 (no FCD) or a whole multiple of driver.step_s = 0.1 in (0, duration_s = 7200]",
+    ),
     (["run", "--set", "road.length_m=-1"], "road.length_m = -1.0: must be in (0, 100000]"),
     (
         ["run", "--set", "demand.flow_veh_h='many'"],

@@ -110,7 +110,9 @@ def test_replay_ignores_a_run_directorys_sumo_files(
     evil = tmp_path / "elsewhere" / "written.xml"
     evil.parent.mkdir()
     loops = sent / "net" / "loops.add.xml"
-    loops.write_text(loops.read_text("utf-8").replace('file="NUL"', f'file="{evil}"'), "utf-8")
+    text = loops.read_text("utf-8")
+    assert 'file="../sumo/e1.xml"' in text  # where the run's own loops wrote
+    loops.write_text(text.replace('file="../sumo/e1.xml"', f'file="{evil}"'), "utf-8")
     assert f'file="{evil}"' in loops.read_text("utf-8")
     (sent / "net" / "sag.rou.xml").write_text("<routes/>\n", encoding="utf-8")  # no traffic
     assert (

@@ -185,6 +185,17 @@ BAD: list[tuple[list[str], str]] = [
     ),
     (["output.att_window_s=[0.0, 9000.0]"], "t1 <= duration_s = 7200"),
     (["output.att_window_s=[100.0]"], "output.att_window_s = [100.0]: must be []"),
+    (
+        ["output.fcd_period_s=-1"],
+        "output.fcd_period_s = -1.0: must be 0 (no FCD) or a whole multiple of driver.step_s "
+        "= 0.1 in (0, duration_s = 7200]",
+    ),
+    (["output.fcd_period_s=0.25"], "output.fcd_period_s = 0.25: must be 0 (no FCD) or a whole"),
+    (["output.fcd_period_s=9000"], "output.fcd_period_s = 9000.0: must be 0 (no FCD) or a whole"),
+    (
+        ["driver.step_s=0.01", "sumo.step_s=0.1", "output.fcd_period_s=0.05"],
+        "output.fcd_period_s = 0.05: must be 0 (no FCD) or a whole multiple of sumo.step_s = 0.1",
+    ),
 ]
 
 # [driver] changes mid-run (rain): parallel lists change_at_s / T_after_s / v_des_after_mps

@@ -35,7 +35,7 @@ def _sim(s: Scenario, d: Path, **kw: bool) -> pd.DataFrame:
 @pytest.mark.parametrize("dt", [0.1, 0.01])
 def test_harness_with_idm_law_reproduces_sumos_idm(dt: float, tmp_path: Path) -> None:
     """With driver.model = "idm" and no gradient term the external harness imposes exactly
-    SUMO's IDM law. SUMO is configured with idmStepping = Δt (one Euler iteration per step), so
+    SUMO's IDM law. SUMO is configured with stepping = Δt (one Euler iteration per step), so
     both integrate the same equations; what remains is floating-point round-off in SUMO's
     formulation, accumulating to a few µm over 600 s: tolerance 1e-5 m and 1e-7 m/s.
     A Poisson platoon at 1800 veh/h gives plenty of car-following interaction."""
