@@ -4,10 +4,9 @@ A run is deterministic (same scenario, seed and controller ⇒ the same traffic)
 the run again: the run directory's resolved ``scenario.toml`` and its own ``net/`` files, the
 same estimator and JAD controller, with sumo-gui instead of headless SUMO. The PyPI libsumo has
 no GUI, so sumo-gui is driven through TraCI (the same API, over a socket, the same simulation
-core). The view opens on the sag and tracks the AbV; the estimator's current cell densities are
-drawn as a strip of coloured cells above the road (green = free, red = jammed), and the JAD
-prediction as two POIs, the carried shadow and the predicted absorbing end point (its
-``t_ep_s`` is a POI parameter, and the GUI's message window logs every prediction).
+core). What the view shows (vehicles by speed, close enough to see them, on the sag end and
+then tracking the AbV; a label with the time, t_ep and the AbV's mode; the estimated densities
+and the JAD prediction) is :mod:`jadsumo.experiments.replay_view`.
 
 The replay records trajectories like a run and compares them with the recorded ones
 (``max_position_error_m``), which is what its test asserts.
@@ -17,113 +16,23 @@ from __future__ import annotations
 
 import os
 import tempfile
-import time
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from jadsumo.control.controller import JADController
 from jadsumo.estimation.periodic import PeriodicEstimation
+from jadsumo.experiments.replay_view import GuiView, write_gui_settings
 from jadsumo.rundir import read_table
 from jadsumo.scenario.errors import ScenarioError
 from jadsumo.scenario.loading import load_scenario
 from jadsumo.scenario.rules import is_multiple
-from jadsumo.scenario.schema import Scenario
 from jadsumo.sim.clock import simulate
-from jadsumo.sim.network import ABV_ID, build_network
-from jadsumo.sim.sumo import SumoSession, sumo_command
-
-VIEW = "View #0"
-STRIP_Y = (6.0, 14.0)  # the estimate strip, metres beside the lane (the lane is at y ≈ -1.6)
+from jadsumo.sim.network import build_network
+from jadsumo.sim.sumo import sumo_command
 
 
 class ReplayError(ValueError):
     """A replay that cannot start (no display, bad times): exit status 2."""
-
-
-def _density_colour(rho_veh_km: float, rho_jam_veh_km: float) -> tuple[int, int, int, int]:
-    x = float(np.clip(rho_veh_km / (0.5 * rho_jam_veh_km), 0.0, 1.0))
-    return (int(255 * x), int(200 * (1 - x)), 0, 200)
-
-
-@dataclass
-class GuiView:
-    """Draws the view; observes only (never changes the traffic)."""
-
-    scenario: Scenario
-    t_from: float
-    delay_ms: float
-    screenshot: Path | None
-    step_s: float = 0.1
-    cells: int = 0
-    _wall0: float | None = None
-    _t0: float = 0.0
-    log: list[str] = field(default_factory=list)
-
-    def _gui(self, sim: SumoSession) -> Any:
-        return sim.api.gui
-
-    def on_start(self, sim: SumoSession) -> None:
-        gui = self._gui(sim)
-        road = self.scenario.road
-        gui.setOffset(VIEW, (road.sag_begin_m + road.sag_end_m) / 2, 0.0)
-        gui.setZoom(VIEW, 800.0)
-        cell = self.scenario.ctm.cell_m
-        self.cells = round(road.length_m / cell)
-        for i in range(self.cells):
-            x0, x1 = i * cell, (i + 1) * cell - 5.0
-            y0, y1 = STRIP_Y
-            sim.api.polygon.add(
-                f"cell_{i:03d}", [(x0, y0), (x1, y0), (x1, y1), (x0, y1)],
-                (128, 128, 128, 120), fill=True, layer=5,
-            )  # fmt: skip
-        for pid, colour in (("shadow", (0, 0, 0, 255)), ("end_point", (255, 0, 255, 255))):
-            sim.api.poi.add(pid, -100.0, STRIP_Y[1] + 5.0, colour, poiType=pid, layer=6)
-
-    def on_step(self, sim: SumoSession, t_s: float) -> None:
-        """Pace the replay: as fast as possible before ``t_from``, then ``speed`` × real time
-        (TraCI cannot change sumo-gui's own delay, so the client sleeps)."""
-        if t_s < self.t_from or self.delay_ms <= 0:
-            return
-        if self._wall0 is None:
-            self._wall0, self._t0 = time.perf_counter(), t_s
-        ahead = (t_s - self._t0) * 1000.0 / self.delay_ms * self.step_s - (
-            time.perf_counter() - self._wall0
-        )
-        if ahead > 0:
-            time.sleep(ahead)
-
-    def on_abv(self, sim: SumoSession) -> None:
-        self._gui(sim).trackVehicle(VIEW, ABV_ID)
-
-    def on_period(
-        self,
-        sim: SumoSession,
-        t_s: float,
-        estimation: PeriodicEstimation | None,
-        jad: JADController | None,
-    ) -> None:
-        if estimation is not None:
-            rho = estimation.estimator.densities * 1000.0
-            jam = self.scenario.ctm.rho_jam_veh_km
-            for i in range(min(self.cells, len(rho))):
-                sim.api.polygon.setColor(f"cell_{i:03d}", _density_colour(float(rho[i]), jam))
-        if jad is not None and jad.predictions and jad.predictions[-1].t_s == t_s:
-            p = jad.predictions[-1]
-            sim.api.poi.setPosition("shadow", p.shadow_pos_m, STRIP_Y[1] + 5.0)
-            sim.api.poi.setPosition("end_point", self.scenario.jad.p_ep_m, STRIP_Y[1] + 5.0)
-            t_ep = "none" if p.t_ep_s is None else f"{p.t_ep_s:.1f}"
-            sim.api.poi.setParameter("end_point", "t_ep_s", t_ep)
-            msg = f"t = {t_s:g} s: shadow at {p.shadow_pos_m:.0f} m, t_ep = {t_ep} s"
-            self.log.append(msg)
-            sim.api.simulation.writeMessage(msg)
-
-    def on_end(self, sim: SumoSession, t_s: float) -> None:
-        if self.screenshot is not None:
-            self._gui(sim).screenshot(VIEW, str(self.screenshot), 1280, 720)
-            sim.api.simulationStep()  # the screenshot is written when the step renders
 
 
 def replay(
@@ -170,13 +79,15 @@ def replay(
     # what SUMO loads or where it writes (e.g. a detector's file= attribute)
     with tempfile.TemporaryDirectory(prefix="jadsumo-replay-") as tmp:
         files = build_network(scenario, Path(tmp))
+        settings = write_gui_settings(Path(tmp) / "view.xml")
         extra = ["--start", "true", "--quit-on-end", "true", "--window-size", "1280,720"]
+        extra += ["--gui-settings-file", str(settings)]
         command = sumo_command(short, files.net, files.routes, files.loops, gui=True, extra=extra)
         estimation = PeriodicEstimation(short)
         jad = JADController(short, estimation) if short.jad.enabled else None
         # with a screenshot nobody watches: no pacing
         delay = 0.0 if screenshot is not None else 1000.0 * dt / speed
-        view = GuiView(short, t_from, delay, screenshot, step_s=dt)
+        view = GuiView(short, t_from, delay, screenshot, step_s=dt, jad=jad)
         rec, stats, _ = simulate(
             short, files, command, progress=False, estimation=estimation, jad=jad, hooks=view
         )
@@ -195,4 +106,5 @@ def replay(
         "collisions": stats.collisions,
         "screenshot": None if screenshot is None else str(screenshot),
         "predictions_shown": len(view.log),
+        "label": view.label,
     }

@@ -61,6 +61,27 @@ def test_replay_reproduces_the_run_and_saves_a_screenshot(
     assert r["max_position_error_m"] == 0.0 and r["max_speed_error_mps"] == 0.0
     assert r["predictions_shown"] >= 3  # the JAD prediction was drawn every period
     assert shot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and shot.stat().st_size > 5_000
+    assert r["label"].startswith("t = 300 s | t_ep = ") and r["label"].endswith("AbV: slow-in")
+    _assert_vehicles_by_speed_and_abv_centred(shot)
+
+
+def _assert_vehicles_by_speed_and_abv_centred(shot: Path) -> None:
+    """The screenshot shows vehicles in SUMO's "by speed" colours: between cyan (22.2 m/s) and
+    blue (33.3 m/s) the green channel is 255·(33.3 - v)/11.1, so free flow at 25-28 m/s is
+    (0, 120..190, 255); none in their vTypes' own colours (the AbV's purple); the tracked AbV at
+    the centre of the 1280-px view."""
+    import matplotlib.image as mpimg
+    import numpy as np
+
+    im = np.round(mpimg.imread(shot)[..., :3] * 255).astype(int)
+    r, g, b = im[..., 0], im[..., 1], im[..., 2]
+    free = (r < 60) & (b > 200) & (g >= 120) & (g <= 190)
+    ys, xs = np.nonzero(free)
+    assert free.sum() >= 60 and np.ptp(xs) > 200  # several vehicles along the road
+    assert np.ptp(ys) < 20  # all on the one lane
+    assert np.abs(xs - 640).min() < 40  # the AbV, tracked, at the centre
+    purple = (abs(r - 153) < 30) & (g < 40) & (abs(b - 204) < 30)
+    assert purple.sum() == 0
 
 
 def test_replay_without_a_display_exits_2(
