@@ -214,6 +214,7 @@ class Output:
     """What the recorder keeps, and the window of the travel metrics."""
 
     trajectory_period_s: float = 1.0  # trajectories.parquet sample period
+    fcd_period_s: float = 0.0  # SUMO's own FCD (RUN/sumo/fcd.parquet) period; 0 = off
     # insertion-time window [t0, t1) [s] of the vehicles ATT, AFC, TTS and delay are taken
     # over (jadsumo.analysis.travel); [] = automatic: from 0 to the last insertion that left the
     # road

@@ -79,6 +79,10 @@ BAD = [
     (["run", "--set", "driver.T_s=-1"], "driver.T_s = -1.0: must be in (0, 10]"),
     (["run", "--set", "driver.step_s=0"], "driver.step_s = 0.0: must be in (0, 1]"),
     (["run", "--set", "seed=-1"], "seed = -1: must be in [0, 2147483647]"),
+    (
+        ["run", "--set", "output.fcd_period_s=0.05"],
+        "output.fcd_period_s = 0.05: must be 0 (no FCD) or a whole multiple of driver.step_s = 0.1 in (0, duration_s = 7200]",
+    ),
     (["run", "--set", "road.length_m=-1"], "road.length_m = -1.0: must be in (0, 100000]"),
     (
         ["run", "--set", "demand.flow_veh_h='many'"],
@@ -145,7 +149,7 @@ BAD = [
     ),
     (
         ["sweep", "grid_typo.toml"],
-        "case 'enable-true': jad.enable: unknown field; allowed in [jad]: enabled, abv, dispatch, abv_depart_s, trigger_delay_s, p_jst_m, p_jen_m, p_ep_m, a_si_min_mps2, a_si_max_mps2, v_si_min_mps, control_step_s, horizon_s, twin; did you mean 'jad.enabled'?",
+        "case 'enable-true': jad.enable: unknown field; allowed in [jad]: enabled, abv, dispatch, abv_depart_s, trigger_delay_s, p_jst_m, p_jen_m, p_ep_m, a_si_min_mps2, a_si_max_mps2, v_si_min_mps, control_step_s, horizon_s, shadow, twin; did you mean 'jad.enabled'?",
     ),
     (["sweep", "grid_empty_list.toml"], "grid.seed = []: must be a non-empty list of values"),
     (["sweep", "grid_bad_value.toml"], "case 'v_des_mps-500.0': driver.v_des_mps = 500.0"),

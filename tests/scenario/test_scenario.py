@@ -72,7 +72,7 @@ BAD: list[tuple[list[str], str]] = [
     (["driver.T=1.0"], "v_des_after_mps; did you mean 'driver.T_s'?"),
     (["T_s=1.0"], "jad, output; did you mean 'driver.T_s'?"),
     (["duration=60.0"], "jad, output; did you mean 'duration_s'?"),
-    (["jad.enable=true"], "control_step_s, horizon_s, twin; did you mean 'jad.enabled'?"),
+    (["jad.enable=true"], "control_step_s, horizon_s, shadow, twin; did you mean 'jad.enabled'?"),
     (["ctm.vfr_mps=27.0"], "rho_cr_sag_veh_km; did you mean 'ctm.v_fr_mps'?"),
     (["seed=1.5"], "seed: expected an integer"),
     (["seed=true"], "seed: expected an integer"),
@@ -192,6 +192,17 @@ BAD: list[tuple[list[str], str]] = [
     ),
     (["output.att_window_s=[0.0, 9000.0]"], "t1 <= duration_s = 7200"),
     (["output.att_window_s=[100.0]"], "output.att_window_s = [100.0]: must be []"),
+    (
+        ["output.fcd_period_s=-1"],
+        "output.fcd_period_s = -1.0: must be 0 (no FCD) or a whole multiple of driver.step_s "
+        "= 0.1 in (0, duration_s = 7200]",
+    ),
+    (["output.fcd_period_s=0.25"], "output.fcd_period_s = 0.25: must be 0 (no FCD) or a whole"),
+    (["output.fcd_period_s=9000"], "output.fcd_period_s = 9000.0: must be 0 (no FCD) or a whole"),
+    (
+        ["driver.step_s=0.01", "sumo.step_s=0.1", "output.fcd_period_s=0.05"],
+        "output.fcd_period_s = 0.05: must be 0 (no FCD) or a whole multiple of sumo.step_s = 0.1",
+    ),
 ]
 
 # [driver] changes mid-run (rain): parallel lists change_at_s / T_after_s / v_des_after_mps
