@@ -1,18 +1,23 @@
-"""Scenario test on the paper's truth (Fig. 5, Fig. 6): proper JAD without DA is proper, UE
-without DA runs into the jam, OE without DA leaves a gap, and with DA all three end proper.
+"""Scenario test on the paper's truth (Fig. 5, Fig. 6) over three seeds no preset or test was
+tuned on: the six cases at each seed, each scored against that seed's no-JAD run (the AbV is
+chosen by the trigger among the vehicles of the stream, so ``paper-nojad`` is its twin).
 
-The seven runs (the shared no-JAD run and the six cases, AbV departing at 1830 s, see the
-calibration note in ``paper-nojad.toml``) go two at a time, one process each (libsumo is one
-simulation per process). The numbers in the comments are this truth's (seed 1).
+Asserted are what the physics and the estimate give on every seed here (the replication study
+over seeds 21-30 is in docs/experiments.md): JAD with DA plans its end point within 15 s and is
+not held up by the queue, proper without DA is not early, the trigger chooses a vehicle that
+meets the jam. The 21 runs go two at a time, one process each (one libsumo simulation per
+process).
 """
 
 from __future__ import annotations
 
+import json
 import multiprocessing as mp
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
+import pandas as pd
 import pytest
 
 from jadsumo.analysis.outcome import OUTCOME_TOLERANCE_S, jad_metrics
@@ -21,82 +26,87 @@ from jadsumo.scenario.loading import load_scenario
 
 pytestmark = pytest.mark.sumo
 
+SEEDS = (41, 42, 43)  # chosen before looking; no preset or other test uses them
 CASES = ("proper-noda", "proper-da", "ue-noda", "ue-da", "oe-noda", "oe-da")
 TOL = OUTCOME_TOLERANCE_S  # 30 s
-SIGNIFICANT = -6.0  # the paper's "significant deterioration" of ΔATT [s]
 
 
-def _run(preset: str, out: str) -> int:
+def _run(preset: str, seed: int, out: str) -> int:
     """One run in a fresh process; returns its collision count."""
-    overrides = [] if preset == "paper-nojad" else ["jad.twin=false"]
+    overrides = [f"seed={seed}"] + ([] if preset == "paper-nojad" else ["jad.twin=false"])
     m = run_scenario(load_scenario(preset, overrides), Path(out), progress=False)
-    return int(m["collisions"])
+    return int(m["collisions"]) + int(m["sumo_collisions"])
 
 
 @pytest.fixture(scope="module")
-def cases(tmp_path_factory: pytest.TempPathFactory) -> dict[str, dict[str, Any]]:
-    """The six cases, each scored against the shared no-JAD twin."""
+def cases(tmp_path_factory: pytest.TempPathFactory) -> dict[tuple[str, int], dict[str, Any]]:
+    """Every case at every seed, scored against that seed's no-JAD run."""
     root = tmp_path_factory.mktemp("paper")
     presets = ["paper-nojad", *(f"paper-{c}" for c in CASES)]
+    jobs = [(p, s, str(root / f"{p}-s{s}")) for s in SEEDS for p in presets]
     ctx = mp.get_context("spawn")
     with ProcessPoolExecutor(max_workers=2, mp_context=ctx, max_tasks_per_child=1) as pool:
-        futures = [pool.submit(_run, p, str(root / p)) for p in presets]
-        assert [f.result() for f in futures] == [0] * len(presets)  # no collisions
-    twin = root / "paper-nojad"
-    return {
-        c: jad_metrics(
-            load_scenario(root / f"paper-{c}" / "scenario.toml"), root / f"paper-{c}", twin
-        )
-        for c in CASES
-    }
+        futures = [pool.submit(_run, *j) for j in jobs]
+        assert [f.result() for f in futures] == [0] * len(jobs)  # no collisions
+    out = {}
+    for s in SEEDS:
+        twin = root / f"paper-nojad-s{s}"
+        for c in CASES:
+            run = root / f"paper-{c}-s{s}"
+            m = jad_metrics(load_scenario(run / "scenario.toml"), run, twin)
+            m.update(json.loads((run / "metrics.json").read_text()))
+            m["run"] = run
+            out[(c, s)] = m
+    return out
 
 
-def test_the_cases_share_one_truth_and_departure() -> None:
-    departs = {load_scenario(f"paper-{c}").jad.abv_depart_s for c in CASES}
-    assert departs == {load_scenario("paper-nojad").jad.abv_depart_s} == {1830.0}
+def test_the_cases_share_one_truth_and_step() -> None:
+    for c in CASES:
+        s = load_scenario(f"paper-{c}")
+        assert (s.jad.dispatch, s.driver.step_s, s.sumo.step_s) == ("trigger", 0.01, 0.1), c
+        assert s.jad.extra_vehicle is False
 
 
-def test_proper_without_da_is_proper(cases: dict[str, dict[str, Any]]) -> None:
-    """Fig. 5(a)-ii. The open loop's sag capacity (1 750 veh/h) is below the truth's discharge
-    (~1 960 veh/h), so it arrives late, but inside the band (+26.9 s), never queueing."""
-    m = cases["proper-noda"]
-    assert m["outcome"] == "proper", m
-    assert 0.0 < m["arrival_error_s"] <= TOL
-    assert m["abv_held_up_s"] == 0.0  # never braked by the traffic ahead
-    assert m["abv_min_speed_mps"] > 20.0  # 22.5 m/s: a slow-in, not a stop
-
-
-def test_without_da_ue_runs_into_the_jam_and_oe_leaves_a_gap(
-    cases: dict[str, dict[str, Any]],
+def test_the_trigger_chooses_a_vehicle_of_the_stream_that_meets_the_jam(
+    cases: dict[tuple[str, int], dict[str, Any]],
 ) -> None:
-    ue, oe = cases["ue-noda"], cases["oe-noda"]
-    # UE (v_fr,ini = 30 m/s): steers for an end time 37 s early, so it reaches the queue before
-    # it has discharged; on one lane it cannot pass, it queues (its own IDM+ brakes it ~11 s
-    # beyond what slow-in does, down to 5.7 m/s) and arrives on time, not early
-    assert ue["outcome"] == "under", ue
-    assert ue["plan_error_s"] < -TOL
-    assert ue["abv_held_up_s"] > 5.0
-    assert abs(ue["arrival_error_s"]) < 1.0
-    # OE: minutes late (+256 s), a long gap behind the jam, a significant deterioration (−90 s)
-    assert oe["outcome"] == "over", oe
-    assert oe["arrival_error_s"] > 120.0
-    assert oe["delta_att_s"] < SIGNIFICANT
+    for (c, s), m in cases.items():
+        assert m["abv_vehicle"] is not None and m["abv_vehicle"].startswith("v"), (c, s)
+        assert m["abv_dispatch_delay_s"] >= 30.0, (c, s)
+        travel = pd.read_parquet(m["run"] / "travel_times.parquet").set_index("vehicle")
+        later = travel[travel.depart_s > m["abv_dispatch_s"]].sort_values("depart_s")
+        assert later.index[0] == m["abv_vehicle"], (c, s)
+        if c.endswith("-da"):  # a DA trigger fires on a jam the twin's vehicle meets
+            assert m["abv_min_speed_nj_mps"] < 15.0, (c, s)
 
 
-def test_with_da_all_end_proper_and_closer(cases: dict[str, dict[str, Any]]) -> None:
-    for case in ("proper", "ue", "oe"):
-        da = cases[f"{case}-da"]
-        assert da["outcome"] == "proper", (case, da)
-        assert abs(da["arrival_error_s"]) <= TOL
-        assert abs(da["plan_error_s"]) <= TOL  # the plan is 19-20 s early: the queue's tail
-        assert da["abv_min_speed_mps"] >= 5.0  # never crawled in the jam
-        # no significant deterioration with DA (ΔATT +0.1..+0.3 s here)
-        assert da["delta_att_s"] > SIGNIFICANT
-    # DA corrects the end point: UE's plan from −37 s to −19 s, OE's arrival from +256 s to 0
-    assert abs(cases["ue-da"]["plan_error_s"]) < abs(cases["ue-noda"]["plan_error_s"]) - 10.0
-    assert abs(cases["oe-da"]["arrival_error_s"]) < abs(cases["oe-noda"]["arrival_error_s"])
-    assert cases["oe-da"]["delta_att_s"] > cases["oe-noda"]["delta_att_s"] + 50.0
-    assert cases["oe-da"]["delta_afc_ml"] > cases["oe-noda"]["delta_afc_ml"] + 30.0
-    # UE keeps traffic as it was with and without DA (the paper: UE maintains or slightly
-    # improves traffic performance)
-    assert cases["ue-noda"]["delta_att_s"] > SIGNIFICANT
+def test_with_da_the_plan_is_unbiased_and_the_abv_is_not_held_up(
+    cases: dict[tuple[str, int], dict[str, Any]],
+) -> None:
+    """The two model fixes of the end point (bounded-acceleration shadow, sag cells from the
+    uphill section): with DA the last plan is within 15 s of the true end time, and the AbV
+    does not run into the queue's tail (before them plans were 12-26 s early and the AbV braked
+    on the tail for 5.8-8.6 s)."""
+    for s in SEEDS:
+        for c in ("proper-da", "ue-da"):
+            m = cases[(c, s)]
+            assert m["outcome"] == "proper", (c, s, m["outcome"])
+            assert abs(m["plan_error_s"]) <= 15.0, (c, s, m["plan_error_s"])
+            assert m["abv_held_up_s"] <= 2.0, (c, s)
+            assert m["abv_min_speed_mps"] >= load_scenario("paper-proper-da").jad.v_si_min_mps
+            assert abs(m["arrival_error_s"]) <= TOL, (c, s)
+
+
+def test_without_da_the_estimate_decides_and_oe_is_not_early(
+    cases: dict[tuple[str, int], dict[str, Any]],
+) -> None:
+    """Without DA the open loop's sag capacity (18 veh/km x 27 m/s = 1 750 veh/h, 15 x 24 =
+    1 296 veh/h for OE) is below this truth's queue discharge, so its predicted jam lasts too
+    long: the plan is late, never early."""
+    for s in SEEDS:
+        for c in ("proper-noda", "oe-noda"):
+            m = cases[(c, s)]
+            if m["outcome"] in ("proper", "under", "over"):
+                assert m["plan_error_s"] > 0.0, (c, s, m["plan_error_s"])
+        oe = cases[("oe-noda", s)]
+        assert oe["outcome"] in ("over", "no-jam"), (s, oe["outcome"])

@@ -206,7 +206,10 @@ def test_truth_key_ignores_what_cannot_change_the_truth() -> None:
     ]
     for o in same:
         assert truth_key(load_scenario("paper-proper-da", o.split("; "))) == truth_key(base), o
-    for o in ["seed=2", "driver.T_s=1.3", "jad.abv_depart_s=2000.0", "duration_s=7000.0"]:
+    # the paper's AbV is chosen by the trigger among the vehicles of the stream: a departure
+    # time is not part of its truth, the extra vehicle of a fixed dispatch is
+    assert truth_key(load_scenario("paper-proper-da", ["jad.abv_depart_s=2000.0"])) == truth_key(base)
+    for o in ["seed=2", "driver.T_s=1.3", "jad.dispatch='fixed'", "duration_s=7000.0"]:
         assert truth_key(load_scenario("paper-proper-da", [o])) != truth_key(base), o
 
 
@@ -396,7 +399,7 @@ def test_robustness_cases_are_scored_against_their_own_truths() -> None:
     assert p.twin_of["rob-dropout-sag"] == "paper-nojad"
 
 
-PAPER_SHORT = ["duration_s=2700.0", "jad.abv_depart_s=900.0",
+PAPER_SHORT = ["duration_s=2700.0", "driver.step_s=0.1",
                "demand.time_s=[0.0, 300.0, 540.0, 1380.0, 1500.0, 2700.0]",
                "demand.flow_veh_h=[1200.0, 1200.0, 2200.0, 2200.0, 1000.0, 1000.0]"]  # fmt: skip
 
