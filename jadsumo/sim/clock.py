@@ -16,12 +16,13 @@ The platoon mirror (:class:`jadsumo.sim.platoon.Platoon`): on a single lane vehi
 overtake, so front to back is the insertion order. Full-step mode (Δt_SUMO = Δt_vt): the kernel
 advances the mirror by SUMO's own Euler update of an imposed speed (pos += v·Δt), so the mirror
 is SUMO's state bit for bit (``max_sync_error_m`` = 0.0) and a speed is sent only when it
-changes (``setSpeed`` holds). Sub-stepped mode: the kernel integrates ``sub`` truth steps (fuel,
-the AbV's held command and the loops at each), then each vehicle is sent
-(p_truth - p_SUMO)/Δt_SUMO, the one speed whose SUMO update lands on the truth's position; SUMO's
-state then equals the truth's positions to round-off and its speeds are the speeds sent. Once
-per loop period the clock reads SUMO's state and checks it (:func:`jadsumo.sim.platoon.sync_errors`,
-above round-off the run fails); insertions happen at SUMO steps.
+changes (``setSpeed`` holds). Sub-stepped mode (:mod:`jadsumo.sim.substep`): compiled calls
+integrate ``sub`` truth steps (fuel, the AbV's held command and the loops at each), then each
+vehicle is sent (p_truth - p_SUMO)/Δt_SUMO, the one speed whose SUMO update lands on the
+truth's position; SUMO's state then equals the truth's positions to round-off and its speeds
+are the speeds sent. Once per loop period the clock reads SUMO's state and checks it
+(:func:`jadsumo.sim.platoon.sync_errors`, above round-off the run fails); insertions happen at
+SUMO steps.
 """
 
 from __future__ import annotations
@@ -41,6 +42,7 @@ from jadsumo.sim.network import ABV_ID, NetworkFiles, loop_chainages, loop_ids
 from jadsumo.sim.platoon import Platoon, sync_errors
 from jadsumo.sim.recorder import Recorder
 from jadsumo.sim.stats import RunStats, Timings
+from jadsumo.sim.substep import sub_steps
 from jadsumo.sim.sumo import SumoSession
 from jadsumo.truth.drivers import driver_schedule
 from jadsumo.truth.kernel import advance_platoon, idm_step_accel, kernel_driver
@@ -177,7 +179,7 @@ class CoSimulation:
             self.driver_changes(k)
             t2 = self.truth_step(k, t0)
         else:
-            t2 = self.sub_steps(k, t0)
+            t2 = sub_steps(self, k, t0)
         self.sim.step()
         t3 = clock()
         self.tm.sumo_step += t3 - t2
@@ -222,38 +224,6 @@ class CoSimulation:
         self.tm.set_speed += t2 - t1
         self.tm.loops += t2b - t2
         return t2b
-
-    def sub_steps(self, k: int, t0: float) -> float:
-        """Sub-stepped mode: the truth moves the platoon ``sub`` truth steps (the loops measure
-        each), then every vehicle is sent the one speed whose SUMO update, p + v·Δt_SUMO (Euler,
-        speed mode 32), lands on the truth's position from SUMO's own; returns the wall time."""
-        plat, loops = self.plat, 0.0
-        for m in range(self.sub):
-            kt = k * self.sub + m
-            self.driver_changes(kt)
-            plat.v = self.advance(kt)[0]
-            t_l = clock()
-            self.meter.step(plat.pos, plat.v, self.dt)
-            loops += clock() - t_l
-        n = len(plat.ids)
-        # >= 0: a negative speed would hand the vehicle back to SUMO (round-off at standstill)
-        v_sumo = np.maximum((plat.pos - plat.sumo_pos) / self.dt_sumo, 0.0)
-        send = v_sumo != plat.v_sumo
-        if plat.n_fresh:
-            self.sim.take_control(plat.ids[n - plat.n_fresh :])
-            send[n - plat.n_fresh :] = True
-            plat.n_fresh = 0
-        idx = np.flatnonzero(send)
-        t1 = clock()
-        self.sim.set_speeds(plat.ids, idx, v_sumo)
-        self.stats.speed_commands += idx.size
-        plat.sumo_pos = plat.sumo_pos + v_sumo * self.dt_sumo  # what SUMO's step will do
-        plat.v_sumo = v_sumo
-        t2 = clock()
-        self.tm.model += t1 - t0 - loops
-        self.tm.loops += loops
-        self.tm.set_speed += t2 - t1
-        return t2
 
     def advance(self, k: int) -> tuple[FloatArray, NDArray[np.intp], int]:
         """The truth's step k -> k + 1 at Δt_vt (the AbV by its command, if it has one): the

@@ -22,7 +22,8 @@ loops itself, every truth step, from the positions it already integrates (the mi
   under a standing queue, NaN when no vehicle touched the loop in the period.
 
 The sub-step geometry is done by :func:`accumulate_loops` (numba; a few µs per step for a
-full road); :class:`LoopMeter` holds the per-period sums. What the estimator receives is the
+full road; :func:`accumulate_loop_steps` books several truth steps in one call);
+:class:`LoopMeter` holds the per-period sums. What the estimator receives is the
 loops' true readings through the measurement model of ``[detectors]``
 (:class:`LoopMeasurement`: seeded noise and loop faults), which returns both, fed and true, as
 one :class:`LoopReading`.
@@ -104,6 +105,24 @@ def accumulate_loops(
             i -= 1
 
 
+@njit
+def accumulate_loop_steps(
+    pos_hist: FloatArray,
+    v_hist: FloatArray,
+    n_steps: int,
+    n: int,
+    dt: float,
+    loop_pos: FloatArray,
+    length: float,
+    acc: FloatArray,
+) -> None:
+    """:func:`accumulate_loops` for each of ``n_steps`` truth steps of an ``n``-vehicle platoon
+    in turn: row m of ``pos_hist``/``v_hist`` holds the positions and speeds after step m
+    (:func:`jadsumo.truth.substep_kernel.advance_substeps`). The same sums as step by step."""
+    for m in range(n_steps):
+        accumulate_loops(pos_hist[m, :n], v_hist[m, :n], dt, loop_pos, length, acc)
+
+
 class LoopMeter:
     """Per-period loop sums of a run, fed every truth step by :func:`accumulate_loops`.
 
@@ -122,6 +141,14 @@ class LoopMeter:
     def step(self, pos: FloatArray, v: FloatArray, dt: float) -> None:
         """One truth step (see :func:`accumulate_loops`)."""
         accumulate_loops(pos, v, dt, self.loop_pos, self.length_m, self.acc)
+
+    def steps(
+        self, pos_hist: FloatArray, v_hist: FloatArray, n_steps: int, n: int, dt: float
+    ) -> None:
+        """``n_steps`` truth steps of ``n`` vehicles at once (see :func:`accumulate_loop_steps`)."""
+        accumulate_loop_steps(
+            pos_hist, v_hist, n_steps, n, dt, self.loop_pos, self.length_m, self.acc
+        )
 
     def read(self, period_s: float) -> tuple[FloatArray, FloatArray, FloatArray]:
         """The period's (count, time occupancy [%], speed [m/s]) per loop; resets the sums."""

@@ -12,6 +12,7 @@ import pytest
 
 from jadsumo.scenario.loading import load_scenario
 from jadsumo.scenario.schema import Scenario
+from jadsumo.sim import clock as clock_module
 from jadsumo.sim.clock import CoSimulation
 from jadsumo.sim.network import build_network
 from jadsumo.sim.sumo import SumoSession, sumo_command
@@ -31,10 +32,11 @@ TRAFFIC = [
 
 
 def _run(
-    s: Scenario, d: Path, shift_s: float = 0.0
+    s: Scenario, d: Path, shift_s: float = 0.0, every_step: bool = False
 ) -> tuple[dict[float, pd.DataFrame], pd.DataFrame, CoSimulation]:
     """The platoon (position, speed, fuel per vehicle) at every 0.1-s instant, the loop table;
-    ``shift_s`` delays every departure in the routes."""
+    ``shift_s`` delays every departure in the routes; ``every_step``: every SUMO step, with the
+    compensated gradients, accelerations and SUMO's positions too."""
     files = build_network(s, d)
     if shift_s:
         text = files.routes.read_text("utf-8")
@@ -51,6 +53,8 @@ def _run(
             if (k + 1) % per_01 == 0 and run.plat.ids:
                 p = run.plat
                 frame = {"pos": p.pos.copy(), "v": p.v.copy(), "fuel": p.fuel.copy()}
+                if every_step:
+                    frame.update(gc=p.gc.copy(), accel=p.accel.copy(), sumo=p.sumo_pos.copy())
                 states[round((k + 1) * s.sumo_step_s, 6)] = pd.DataFrame(frame, index=p.ids)
     return states, run.rec.detector_table(), run
 
@@ -112,3 +116,56 @@ def test_substepped_insertions_wait_for_a_sumo_step(tmp_path: Path) -> None:
     assert np.allclose(dep_s / 0.1, np.round(dep_s / 0.1))  # all on the SUMO grid
     assert added.min() > 0.0 and added.max() < 1.0
     assert np.mean(added <= 0.11 + 1e-9) > 0.1  # some entered at the next SUMO step
+
+
+def _per_step_sub_steps(run: CoSimulation, k: int, t0: float) -> float:
+    """The sub-stepped SUMO step before the fused kernel (one Python iteration, one kernel call
+    and one loop call per truth step): the reference of :func:`jadsumo.sim.substep.sub_steps`."""
+    plat = run.plat
+    for m in range(run.sub):
+        kt = k * run.sub + m
+        run.driver_changes(kt)
+        plat.v = run.advance(kt)[0]
+        run.meter.step(plat.pos, plat.v, run.dt)
+    n = len(plat.ids)
+    v_sumo = np.maximum((plat.pos - plat.sumo_pos) / run.dt_sumo, 0.0)
+    send = v_sumo != plat.v_sumo
+    if plat.n_fresh:
+        run.sim.take_control(plat.ids[n - plat.n_fresh :])
+        send[n - plat.n_fresh :] = True
+        plat.n_fresh = 0
+    idx = np.flatnonzero(send)
+    run.sim.set_speeds(plat.ids, idx, v_sumo)
+    run.stats.speed_commands += idx.size
+    plat.sumo_pos = plat.sumo_pos + v_sumo * run.dt_sumo
+    plat.v_sumo = v_sumo
+    return t0
+
+
+def test_fused_substeps_equal_the_per_step_loop(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The compiled sub-steps against the per-step Python loop they replace, on a real SUMO run
+    with a driver change in the middle of a SUMO step (the call is split there): positions,
+    speeds, compensated gradients, accelerations, fuel and SUMO's positions after every SUMO
+    step, the loop table and the counters, all exactly equal."""
+    s = load_scenario(
+        "default",
+        [*TRAFFIC[:4], "duration_s=240", "driver.step_s=0.01", "sumo.step_s=0.1",
+         "driver.change_at_s=[120.03]", "driver.T_after_s=[1.6]",
+         "driver.v_des_after_mps=[22.0]"],
+    )  # fmt: skip
+    monkeypatch.setattr(clock_module, "sub_steps", _per_step_sub_steps)
+    ref, det_ref, run_ref = _run(s, tmp_path / "ref", every_step=True)
+    monkeypatch.undo()
+    got, det_got, run_got = _run(s, tmp_path / "fused", every_step=True)
+    assert ref.keys() == got.keys() and len(ref) > 2000
+    for t, a in ref.items():
+        b = got[t]
+        assert list(a.index) == list(b.index), t
+        assert (a.to_numpy().view(np.uint64) == b.to_numpy().view(np.uint64)).all(), t
+    assert det_ref.equals(det_got) and det_ref.flow_raw_veh_h.sum() > 0
+    assert run_ref.stats == run_got.stats and run_got.stats.vehicle_steps > 1e6
+    assert run_ref.rec.depart_s == run_got.rec.depart_s
+    # the change took effect mid-step: cruising vehicles slowed to the new desired speed
+    assert got[max(got)].v.median() < 22.0 + 1e-9 < ref[120.0].v.median()
