@@ -251,6 +251,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
     sweep_s = args.sweep_duration
     if sweep_s is not None and not (sweep_s > 0 and math.isfinite(sweep_s)):
         raise BadInput(f"--sweep-duration {sweep_s}: must be a finite number > 0")
+    if not (args.sumo_step > 0 and math.isfinite(args.sumo_step)):
+        raise BadInput(f"--sumo-step {args.sumo_step}: must be a finite number > 0")
     base = load_scenario(args.scenario, args.overrides)
     # every scenario the benchmark will build, checked before the first timing
     for step in steps:
@@ -260,11 +262,18 @@ def cmd_bench(args: argparse.Namespace) -> int:
             {"driver.step_s": step, "duration_s": args.duration},
             f"--duration {args.duration:g}",
         )
+        if round(args.sumo_step / step) >= 2:
+            _with(
+                base,
+                {"driver.step_s": step, "duration_s": args.duration, "sumo.step_s": args.sumo_step},
+                f"--sumo-step {args.sumo_step:g}",
+            )
     if args.sweep:
         _with(base, {"duration_s": sweep_s or base.duration_s}, f"--sweep-duration {sweep_s}")
     report = run_bench(
-        base, steps, args.duration, args.repeat, args.sweep, args.sweep_duration or base.duration_s
-    )
+        base, steps, args.duration, args.repeat, args.sweep, args.sweep_duration or base.duration_s,
+        args.sumo_step, not args.no_full_step,
+    )  # fmt: skip
     print(json.dumps(report, indent=2) if args.json else format_report(report))
     return EXIT_OK
 

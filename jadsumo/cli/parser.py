@@ -207,6 +207,19 @@ def _add_bench(sub: argparse._SubParsersAction[_Parser]) -> None:
         help="comma-separated driver.step_s values (default: %(default)s)",
     )
     p.add_argument(
+        "--sumo-step",
+        type=float,
+        default=0.1,
+        metavar="S",
+        help="SUMO's step for truth steps it is a whole multiple of (sub-stepped; default: "
+        "%(default)s)",
+    )
+    p.add_argument(
+        "--no-full-step",
+        action="store_true",
+        help="sub-stepped truth steps: skip the (slow) full-step jadsumo and IDM-law runs",
+    )
+    p.add_argument(
         "--sweep",
         type=int,
         default=4,

@@ -1,17 +1,24 @@
 """``jadsumo bench``: the truth generator against plain SUMO on the same traffic, side by side.
 
-For every step size the same network, routes (same demand, seed and horizon) are run
+For every truth step the same network, routes (same demand, seed and horizon) are run
 
-* (a) ``plain-sumo``: the ``sumo`` binary, SUMO's own IDM drives every vehicle (``idmStepping`` =
-  step, so one IDM iteration per step); loops as in a run;
+* (a) ``plain``: the ``sumo`` binary at that step, SUMO's own IDM drives every vehicle
+  (``idmStepping`` = step, so one IDM iteration per step); loops as in a run;
 * (b) ``jadsumo``: the co-simulation with the IDM+ truth imposed through libsumo, recording
-  trajectories as a run does;
-* (c) ``jadsumo-idm``: the same harness with ``driver.model = "idm"`` — the same law as (a), so
-  the same traffic vehicle for vehicle; its ratio isolates the harness's cost.
+  trajectories as a run does; when SUMO's step (``--sumo-step``, 0.1 s) is a whole multiple of
+  the truth step, sub-stepped: SUMO at its step, the truth's steps in between;
+* (c) ``idm``: the full-step harness with ``driver.model = "idm"``, the same law as (a), so the
+  same traffic vehicle for vehicle; its ratio isolates the harness's cost;
+* sub-stepped truth steps only: (d) ``jadsumo_full_step``, the same truth with SUMO at the truth
+  step ((c) and (d) are skipped with ``full_step=False``), and (e) ``plain_sumo_step``, plain
+  SUMO at SUMO's step (as (a) of a bench at that step).
 
-Runs alternate a, b, c, a, b, c, … so that drifts in machine load hit all three alike. Ratios are
-wall-time ratios of runs of the same repetition; vehicle-steps per second are reported too
-(IDM+ traffic jams at the sag, so (b) has more vehicle-steps than (a)).
+Runs alternate a, b, c, d, e, a, b, … so that drifts in machine load hit all alike. Ratios are
+wall-time ratios of runs of the same repetition: ``ratio`` (b)/(a), ``ratio_sumo_step`` (b)/(e)
+(or (b)/(a) when not sub-stepped), ``ratio_full_step`` (d)/(a); vehicle-steps per second are
+reported too (IDM+ traffic jams at the sag, so (b) has more vehicle-steps than (a)). Each
+jadsumo run's time split (:class:`jadsumo.sim.stats.Timings`, as shares of its wall time) is
+that of its median repetition.
 """
 
 from __future__ import annotations
@@ -62,46 +69,125 @@ def _summary(values: list[float]) -> dict[str, float]:
     }
 
 
-def bench_step(base: Scenario, step_s: float, duration_s: float, repeat: int) -> dict[str, Any]:
-    """Benchmark one step size; see the module docstring."""
-    scen = base.replace({"driver.step_s": step_s, "duration_s": duration_s})
-    scen_idm = scen.replace({"driver.model": "idm"})
-    with tempfile.TemporaryDirectory(prefix="jadsumo-bench-") as tmp:
-        files = build_network(scen, Path(tmp))
-        command = sumo_command(scen, files.net, files.routes, files.loops)
-        rows: dict[str, list[tuple[float, float]]] = {"plain": [], "jadsumo": [], "idm": []}
-        timings: list[dict] = []
-        for _ in range(repeat):
-            wall_plain = _plain_sumo(command)
-            wall, vs, tm = _harness(scen, files, command)
-            rows["jadsumo"].append((wall, vs))
-            timings.append(tm)
-            wall, vs, _ = _harness(scen_idm, files, command)
-            rows["idm"].append((wall, vs))
-            # the IDM-law harness drives the same traffic as plain SUMO vehicle for vehicle
-            # (tests/sim/test_clock.py), so its exact count is plain SUMO's too
-            rows["plain"].append((wall_plain, vs))
-    ratio = [b[0] / a[0] for a, b in zip(rows["plain"], rows["jadsumo"], strict=True)]
-    ratio_idm = [b[0] / a[0] for a, b in zip(rows["plain"], rows["idm"], strict=True)]
-    per_vs = [
-        (b[0] / b[1]) / (a[0] / a[1]) for a, b in zip(rows["plain"], rows["jadsumo"], strict=True)
-    ]
+def _modes(
+    base: Scenario, step_s: float, duration_s: float, sumo_step_s: float
+) -> tuple[Scenario, Scenario | None]:
+    """The full-step scenario at ``step_s`` and, when SUMO's step ``sumo_step_s`` is a whole
+    multiple > 1 of it, the sub-stepped one (None otherwise)."""
+    full = base.replace({"driver.step_s": step_s, "duration_s": duration_s, "sumo.step_s": 0.0})
+    sub = round(sumo_step_s / step_s)
+    if sub < 2 or abs(sub * step_s - sumo_step_s) > 1e-9:
+        return full, None
+    return full, full.replace({"sumo.step_s": sumo_step_s})
 
-    def vsps(key: str) -> dict[str, float]:
+
+def _ratios(rows: dict[str, list[tuple[float, float]]], num: str, den: str) -> dict | None:
+    """Wall ratio num/den per repetition, summarised (None if either is missing)."""
+    if not rows.get(num) or not rows.get(den):
+        return None
+    return _summary([b[0] / a[0] for a, b in zip(rows[den], rows[num], strict=True)])
+
+
+def _split(timings: dict[str, float], wall: float) -> dict[str, float]:
+    """Each part of the loop (:class:`jadsumo.sim.stats.Timings`) as a fraction of the wall
+    time; ``other``: start, network loading and what no part counts."""
+    parts = ("sumo_step", "model", "loops", "set_speed", "bookkeeping", "sample")
+    out = {k: round(timings[k] / wall, 4) for k in parts}
+    out["other"] = round(1.0 - sum(out.values()), 4)
+    for k in ("kernel", "estimation", "control"):
+        out[k] = round(timings[k] / wall, 4)
+    return out
+
+
+def bench_step(
+    base: Scenario,
+    step_s: float,
+    duration_s: float,
+    repeat: int,
+    sumo_step_s: float = 0.1,
+    full_step: bool = True,
+) -> dict[str, Any]:
+    """Benchmark one truth step; see the module docstring. When SUMO's step ``sumo_step_s`` is
+    a whole multiple of ``step_s``, ``jadsumo`` is the sub-stepped mode (SUMO at
+    ``sumo_step_s``), ``jadsumo_full_step`` the full-step one (unless ``full_step`` is False;
+    the IDM-law harness is full-step too and skipped with it) and ``plain_sumo_step`` plain
+    SUMO at ``sumo_step_s``."""
+    full, sub = _modes(base, step_s, duration_s, sumo_step_s)
+    scen = sub or full
+    with tempfile.TemporaryDirectory(prefix="jadsumo-bench-") as tmp:
+        files = build_network(full, Path(tmp))
+        command = sumo_command(full, files.net, files.routes, files.loops)
+        plain_sub = None
+        if sub is not None:  # plain SUMO as in the bench at that step (idmStepping = its step)
+            at = full.replace({"driver.step_s": sumo_step_s})
+            plain_sub = sumo_command(at, *_paths(build_network(at, Path(tmp) / "sumo-step")))
+        runs: list[tuple[str, Scenario | None]] = [("jadsumo", scen)]
+        if sub is None or full_step:
+            runs.append(("idm", full.replace({"driver.model": "idm"})))
+        if sub is not None and full_step:
+            runs.append(("jadsumo_full_step", full))
+        for _, s in runs:  # untimed: numba's first calls (its cache load) and SUMO's start
+            assert s is not None
+            warm = s.replace({"duration_s": s.detectors.period_s})
+            simulate(warm, files, sumo_command(warm, *_paths(files)), progress=False)
+        rows: dict[str, list[tuple[float, float]]] = {"plain": []}
+        timings: dict[str, list[tuple[float, dict]]] = {}
+        for _ in range(repeat):
+            rows["plain"].append((_plain_sumo(command), np.nan))
+            for key, s in runs:
+                assert s is not None
+                wall, vs, tm = _harness(s, files, sumo_command(s, *_paths(files)))
+                rows.setdefault(key, []).append((wall, vs))
+                timings.setdefault(key, []).append((wall, tm))
+            if plain_sub is not None:
+                rows.setdefault("plain_sumo_step", []).append((_plain_sumo(plain_sub), np.nan))
+    # the IDM-law harness drives the same traffic as plain SUMO vehicle for vehicle
+    # (tests/sim/test_clock.py), so its exact count is plain SUMO's too
+    if "idm" in rows:
+        rows["plain"] = [(w, b[1]) for (w, _), b in zip(rows["plain"], rows["idm"], strict=True)]
+    per_vs = None
+    if "idm" in rows:
+        per_vs = _summary(
+            [
+                (b[0] / b[1]) / (a[0] / a[1])
+                for a, b in zip(rows["plain"], rows["jadsumo"], strict=True)
+            ]
+        )
+
+    def vsps(key: str) -> dict[str, float] | None:
+        if any(np.isnan(vs) for _, vs in rows[key]):
+            return None
         return _summary([vs / w for w, vs in rows[key]])
 
-    return {
+    def median_run(key: str) -> tuple[float, dict]:
+        return sorted(timings[key], key=lambda x: x[0])[len(timings[key]) // 2]
+
+    ratio = _ratios(rows, "jadsumo", "plain")
+    out = {
         "step_s": step_s,
+        "sumo_step_s": scen.sumo_step_s,
+        "mode": "full-step" if sub is None else "sub-stepped",
         "duration_s": duration_s,
         "repeat": repeat,
         "wall_s": {k: _summary([w for w, _ in v]) for k, v in rows.items()},
-        "vehicle_steps": {k: v[0][1] for k, v in rows.items()},
+        "vehicle_steps": {k: v[0][1] for k, v in rows.items() if not np.isnan(v[0][1])},
         "vehicle_steps_per_s": {k: vsps(k) for k in rows},
-        "ratio": _summary(ratio),
-        "ratio_idm_harness": _summary(ratio_idm),
-        "ratio_per_vehicle_step": _summary(per_vs),
-        "jadsumo_timings_s": timings[len(timings) // 2],
+        "ratio": ratio,
+        "ratio_sumo_step": _ratios(rows, "jadsumo", "plain_sumo_step") if sub else ratio,
+        "ratio_full_step": _ratios(rows, "jadsumo_full_step", "plain"),
+        "ratio_idm_harness": _ratios(rows, "idm", "plain"),
+        "ratio_per_vehicle_step": per_vs,
     }
+    for key, name in (("jadsumo", "jadsumo"), ("jadsumo_full_step", "jadsumo_full_step")):
+        if key in timings:
+            wall, tm = median_run(key)
+            out[f"{name}_timings_s"] = tm
+            out[f"{name}_time_split"] = _split(tm, wall)
+    return out
+
+
+def _paths(files: Any) -> tuple[Path, Path, Path]:
+    return files.net, files.routes, files.loops
 
 
 def run_bench(
@@ -111,16 +197,21 @@ def run_bench(
     repeat: int,
     sweep_runs: int = 0,
     sweep_duration_s: float | None = None,
+    sumo_step_s: float = 0.1,
+    full_step: bool = True,
 ) -> dict[str, Any]:
-    """All step sizes; ``ratio_median`` is the median wall ratio jadsumo/plain SUMO at the
-    first step size (the worst one over all step sizes is ``ratio_median_worst``). With
+    """All truth steps; ``ratio_median`` is the median wall ratio jadsumo/plain SUMO at the
+    same step, at the first truth step (the worst one over all steps is
+    ``ratio_median_worst``), ``ratio_median_sumo_step`` the same against plain SUMO at SUMO's
+    step ``sumo_step_s`` (sub-stepped truth steps; else the same as ``ratio_median``). With
     ``sweep_runs`` > 0 also the scaling of a sweep of that many runs from 1 to 2 workers."""
     from jadsumo.estimation.ekf import bench_estimator
 
-    results = [bench_step(base, s, duration_s, repeat) for s in steps]
+    results = [bench_step(base, s, duration_s, repeat, sumo_step_s, full_step) for s in steps]
     report = {
         "scenario": base.name,
         "ratio_median": results[0]["ratio"]["median"],
+        "ratio_median_sumo_step": results[0]["ratio_sumo_step"]["median"],
         "ratio_median_worst": max(r["ratio"]["median"] for r in results),
         "results": results,
         "estimator": bench_estimator(),
@@ -131,30 +222,48 @@ def run_bench(
     return report
 
 
+def _fmt_ratio(name: str, r: dict | None) -> list[str]:
+    if r is None:
+        return []
+    return [f"    {name:<20} min {r['min']:.3f}  median {r['median']:.3f}  max {r['max']:.3f}"]
+
+
+def _fmt_split(split: dict[str, float] | None) -> list[str]:
+    if not split:
+        return []
+    return ["      " + ", ".join(f"{k} {100 * v:.1f} %" for k, v in split.items())]
+
+
 def format_report(report: dict[str, Any]) -> str:
     lines = [f"jadsumo bench on scenario {report['scenario']!r} (wall-time ratios, same traffic)"]
+    labels = {
+        "plain": "plain sumo (IDM)",
+        "jadsumo": "jadsumo (IDM+ truth)",
+        "idm": "jadsumo (IDM law)",
+        "jadsumo_full_step": "jadsumo full-step",
+        "plain_sumo_step": "plain sumo at SUMO's step",
+    }
     for r in report["results"]:
-        w = r["wall_s"]
-        vs = r["vehicle_steps_per_s"]
-        lines += [
-            f"  step {r['step_s']:g} s, {r['duration_s']:g} s simulated, {r['repeat']} repetitions",
-            f"    plain sumo (IDM)     wall {w['plain']['median']:8.2f} s   "
-            f"{vs['plain']['median'] / 1e6:.2f} M veh-steps/s",
-            f"    jadsumo (IDM+ truth) wall {w['jadsumo']['median']:8.2f} s   "
-            f"{vs['jadsumo']['median'] / 1e6:.2f} M veh-steps/s",
-            f"    jadsumo (IDM law)    wall {w['idm']['median']:8.2f} s   "
-            f"{vs['idm']['median'] / 1e6:.2f} M veh-steps/s",
-            "    ratio jadsumo/plain  min {min:.3f}  median {median:.3f}  max {max:.3f}".format(
-                **r["ratio"]
-            ),
-            "    ratio per veh-step   min {min:.3f}  median {median:.3f}  max {max:.3f}".format(
-                **r["ratio_per_vehicle_step"]
-            ),
-            "    ratio IDM harness    min {min:.3f}  median {median:.3f}  max {max:.3f}".format(
-                **r["ratio_idm_harness"]
-            ),
-            f"    where jadsumo's time goes [s]: {r['jadsumo_timings_s']}",
-        ]
+        w, vs = r["wall_s"], r["vehicle_steps_per_s"]
+        lines.append(
+            f"  truth step {r['step_s']:g} s, SUMO step {r['sumo_step_s']:g} s ({r['mode']}), "
+            f"{r['duration_s']:g} s simulated, {r['repeat']} repetitions"
+        )
+        for key, label in labels.items():
+            if key in w:
+                rate = f"   {vs[key]['median'] / 1e6:.2f} M veh-steps/s" if vs.get(key) else ""
+                lines.append(f"    {label:<26} wall {w[key]['median']:8.2f} s{rate}")
+        lines += _fmt_ratio("ratio jadsumo/plain", r["ratio"])
+        if r["mode"] == "sub-stepped":
+            lines += _fmt_ratio(f"ratio vs sumo@{r['sumo_step_s']:g}", r["ratio_sumo_step"])
+        lines += _fmt_ratio("ratio full-step", r["ratio_full_step"])
+        lines += _fmt_ratio("ratio per veh-step", r["ratio_per_vehicle_step"])
+        lines += _fmt_ratio("ratio IDM harness", r["ratio_idm_harness"])
+        lines.append("    where jadsumo's time goes (share of its wall time):")
+        lines += _fmt_split(r.get("jadsumo_time_split"))
+        if "jadsumo_full_step_time_split" in r:
+            lines.append("    where jadsumo full-step's time goes:")
+            lines += _fmt_split(r["jadsumo_full_step_time_split"])
     e = report.get("estimator")
     if e:
         lines.append(
@@ -178,7 +287,10 @@ def format_report(report: dict[str, Any]) -> str:
             + f"; speed-up 1 -> {max(sw['wall_s'], key=int)} workers {sw['speedup']:.2f}"
             f" (efficiency {sw['efficiency']:.2f})"
         )
-    lines.append(f"ratio_median = {report['ratio_median']:.3f}")
+    lines.append(
+        f"ratio_median = {report['ratio_median']:.3f}, "
+        f"ratio_median_sumo_step = {report['ratio_median_sumo_step']:.3f}"
+    )
     return "\n".join(lines)
 
 

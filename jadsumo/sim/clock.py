@@ -235,11 +235,16 @@ class CoSimulation:
         v_new = np.empty(n)
         plat.accel = np.empty(n)
         idx = np.empty(n, dtype=np.intp)
+        t_c = clock()
         abv_i, abv_cmd = self.abv_command(k, v_old)
+        t_k = clock()
         n_changed, n_clip, n_neg = advance_platoon(
             plat.pos, v_old, plat.gc, self.table_lane, self.table_grade, self.kdriver, dt,
             plat.n_fresh, abv_i, abv_cmd, v_new, plat.accel, idx, plat.fuel,
         )  # fmt: skip
+        self.tm.kernel += clock() - t_k
+        if self.jad is not None:
+            self.tm.control += t_k - t_c
         self.stats.safety_clips += n_clip
         self.stats.collisions += n_neg
         self.stats.vehicle_steps += n
@@ -314,11 +319,13 @@ class CoSimulation:
         if self.estimation is not None:
             t5 = clock()
             self.estimation.period(t_now, reading.flow_veh_h, reading.occupancy_pct)
+            t6 = clock()
+            self.tm.estimation += t6 - t5
             if self.jad is not None:
                 x = None
                 if self.abv_on_road:
                     x = float(self.geom.to_chainage(self.plat.pos[self.plat.ids.index(ABV_ID)]))
                 self.jad.on_period(t_now, x)
-            self.tm.estimation += clock() - t5
+                self.tm.control += clock() - t6
         if self.hooks is not None:
             self.hooks.on_period(self.sim, t_now, self.estimation, self.jad)

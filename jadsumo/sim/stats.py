@@ -12,15 +12,26 @@ __all__ = ["RunStats", "Timings"]
 
 @dataclass
 class Timings:
-    """Wall time [s] spent in each part of the loop."""
+    """Wall time [s] spent in each part of the loop.
+
+    The parts of a SUMO step are ``sumo_step`` (SUMO's own), ``model`` (the truth: its compiled
+    calls and the Python around them), ``loops``, ``set_speed`` (the speeds to SUMO),
+    ``bookkeeping`` (arrivals and departures) and ``sample`` (synchronisation, trajectories,
+    the loop period with the estimator and the controller). ``kernel``, ``estimation`` and
+    ``control`` say how much of these the compiled truth calls, the estimator and the JAD
+    controller (its decision every control step, in ``model``, and its prediction after every
+    analysis, in ``sample``) took.
+    """
 
     sumo_step: float = 0.0
     model: float = 0.0
     set_speed: float = 0.0
     bookkeeping: float = 0.0
-    sample: float = 0.0  # trajectories, loops and estimation
+    sample: float = 0.0  # synchronisation, trajectories, loop period, estimation, prediction
     loops: float = 0.0  # the per-step loop measurement (jadsumo.truth.loops)
-    estimation: float = 0.0  # of which the estimator
+    kernel: float = 0.0  # of model: inside the compiled truth step calls
+    estimation: float = 0.0  # of sample: the estimator
+    control: float = 0.0  # of model and sample: the JAD controller
 
     def as_dict(self) -> dict[str, float]:
         return {k: round(v, 4) for k, v in dataclasses.asdict(self).items()}

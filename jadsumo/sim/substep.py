@@ -76,12 +76,17 @@ def advance_chunk(
     :meth:`jadsumo.sim.clock.CoSimulation.advance` makes one step, the controller's record
     included); row m of ``pos_h``/``v_h`` receives the state after step kt + m."""
     plat, n = run.plat, len(run.plat.ids)
+    t_c = clock()
     abv_i, abv_cmd = run.abv_command(kt, plat.v)
     v_abv = plat.v[abv_i] if abv_i >= 0 else np.nan  # a copy: plat.v is updated in place
+    t_k = clock()
     n_clip, n_neg = advance_substeps(
         plat.pos, plat.v, plat.gc, run.table_lane, run.table_grade, run.kdriver, run.dt, steps,
         abv_i, abv_cmd, plat.accel, plat.fuel, pos_h, v_h,
     )  # fmt: skip
+    run.tm.kernel += clock() - t_k
+    if run.jad is not None:
+        run.tm.control += t_k - t_c
     run.stats.safety_clips += n_clip
     run.stats.collisions += n_neg
     run.stats.vehicle_steps += n * steps
