@@ -121,13 +121,12 @@ def bench_step(
         if sub is not None:  # plain SUMO as in the bench at that step (idmStepping = its step)
             at = full.replace({"driver.step_s": sumo_step_s})
             plain_sub = sumo_command(at, *_paths(build_network(at, Path(tmp) / "sumo-step")))
-        runs: list[tuple[str, Scenario | None]] = [("jadsumo", scen)]
+        runs: list[tuple[str, Scenario]] = [("jadsumo", scen)]
         if sub is None or full_step:
             runs.append(("idm", full.replace({"driver.model": "idm"})))
         if sub is not None and full_step:
             runs.append(("jadsumo_full_step", full))
         for _, s in runs:  # untimed: numba's first calls (its cache load) and SUMO's start
-            assert s is not None
             warm = s.replace({"duration_s": s.detectors.period_s})
             simulate(warm, files, sumo_command(warm, *_paths(files)), progress=False)
         rows: dict[str, list[tuple[float, float]]] = {"plain": []}
@@ -135,7 +134,6 @@ def bench_step(
         for _ in range(repeat):
             rows["plain"].append((_plain_sumo(command), np.nan))
             for key, s in runs:
-                assert s is not None
                 wall, vs, tm = _harness(s, files, sumo_command(s, *_paths(files)))
                 rows.setdefault(key, []).append((wall, vs))
                 timings.setdefault(key, []).append((wall, tm))
@@ -143,24 +141,16 @@ def bench_step(
                 rows.setdefault("plain_sumo_step", []).append((_plain_sumo(plain_sub), np.nan))
     # the IDM-law harness drives the same traffic as plain SUMO vehicle for vehicle
     # (tests/sim/test_clock.py), so its exact count is plain SUMO's too
-    if "idm" in rows:
-        rows["plain"] = [(w, b[1]) for (w, _), b in zip(rows["plain"], rows["idm"], strict=True)]
     per_vs = None
     if "idm" in rows:
-        per_vs = _summary(
-            [
-                (b[0] / b[1]) / (a[0] / a[1])
-                for a, b in zip(rows["plain"], rows["jadsumo"], strict=True)
-            ]
-        )
+        rows["plain"] = [(w, b[1]) for (w, _), b in zip(rows["plain"], rows["idm"], strict=True)]
+        pairs = zip(rows["plain"], rows["jadsumo"], strict=True)
+        per_vs = _summary([(b[0] / b[1]) / (a[0] / a[1]) for a, b in pairs])
 
     def vsps(key: str) -> dict[str, float] | None:
         if any(np.isnan(vs) for _, vs in rows[key]):
             return None
         return _summary([vs / w for w, vs in rows[key]])
-
-    def median_run(key: str) -> tuple[float, dict]:
-        return sorted(timings[key], key=lambda x: x[0])[len(timings[key]) // 2]
 
     ratio = _ratios(rows, "jadsumo", "plain")
     out = {
@@ -178,11 +168,10 @@ def bench_step(
         "ratio_idm_harness": _ratios(rows, "idm", "plain"),
         "ratio_per_vehicle_step": per_vs,
     }
-    for key, name in (("jadsumo", "jadsumo"), ("jadsumo_full_step", "jadsumo_full_step")):
-        if key in timings:
-            wall, tm = median_run(key)
-            out[f"{name}_timings_s"] = tm
-            out[f"{name}_time_split"] = _split(tm, wall)
+    for key in ("jadsumo", "jadsumo_full_step"):
+        if key in timings:  # the repetition of median wall time
+            wall, tm = sorted(timings[key], key=lambda x: x[0])[len(timings[key]) // 2]
+            out[f"{key}_timings_s"], out[f"{key}_time_split"] = tm, _split(tm, wall)
     return out
 
 
