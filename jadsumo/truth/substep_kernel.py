@@ -1,22 +1,22 @@
 """The truth's sub-steps in one compiled call (numba): ``n_steps`` truth steps of the platoon.
 
-In sub-stepped mode (SUMO's step a whole multiple of Δt_vt, :mod:`jadsumo.sim.clock`) the
+In sub-stepped mode (SUMO's step a whole multiple of Δt_vt, :mod:`jadsumo.sim.substep`) the
 truth makes ``sub`` = Δt_SUMO/Δt_vt steps between two SUMO steps. Driven from Python, each cost
-a kernel dispatch, a few array allocations and the loops' call (~15 µs at 200 vehicles, five
-times the step itself); :func:`advance_substeps` makes them all in one call. Each of its steps
-is :func:`jadsumo.truth.kernel.advance_platoon` itself, on the same operands in the same order
-(the speeds updated in place: the kernel allows ``v_new_out`` to be ``v``), so positions,
-speeds, compensated gradients, accelerations and fuel are bit for bit those of the per-step
-loop. The positions and speeds after every step go to ``pos_hist``/``v_hist``, from which
-:func:`jadsumo.truth.loops.accumulate_loop_steps` books the loops step by step, as before (a
-second compiled call, so that the run's timings still tell the loops from the model).
+a kernel dispatch, array allocations and the loops' call besides the step itself, as much as
+the step at a hundred vehicles; :func:`advance_substeps` makes them all in one call. Each of
+its steps is :func:`jadsumo.truth.kernel.advance_platoon` itself, on the same operands in the
+same order (the speeds updated in place: the kernel allows ``v_new_out`` to be ``v``), so
+positions, speeds, compensated gradients, accelerations and fuel are bit for bit those of the
+per-step loop. The positions and speeds after every step go to ``pos_hist``/``v_hist``, from
+which :func:`jadsumo.truth.loops.accumulate_loop_steps` books the loops step by step, as before
+(a second compiled call, so that the run's timings still tell the loops from the model).
 
 Within one call the driver parameters and the AbV's command are held: the clock splits a SUMO
 step at the truth steps where a ``[driver]`` change takes effect or the controller decides (a
 control step), so a control step shorter than SUMO's, or not aligned with it, stays exact.
 
-numba's cache is keyed on this file only: after editing :mod:`jadsumo.truth.kernel` (or the fuel
-model it calls), touch this file too (or clear the cache) so that the call is recompiled.
+numba's cache is keyed on this file only: after editing :mod:`jadsumo.truth.kernel` or
+:mod:`jadsumo.truth.fuel`, touch this file too (or clear the cache) so that it is recompiled.
 """
 
 from __future__ import annotations
