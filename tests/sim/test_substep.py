@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import re
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pandas as pd
@@ -15,6 +16,7 @@ from jadsumo.scenario.schema import Scenario
 from jadsumo.sim import clock as clock_module
 from jadsumo.sim.clock import CoSimulation
 from jadsumo.sim.network import build_network
+from jadsumo.sim.substep import chunk_end
 from jadsumo.sim.sumo import SumoSession, sumo_command
 
 pytestmark = pytest.mark.sumo
@@ -169,3 +171,26 @@ def test_fused_substeps_equal_the_per_step_loop(
     assert run_ref.rec.depart_s == run_got.rec.depart_s
     # the change took effect mid-step: cruising vehicles slowed to the new desired speed
     assert got[max(got)].v.median() < 22.0 + 1e-9 < ref[120.0].v.median()
+
+
+def test_a_sumo_step_is_split_at_driver_changes_and_control_steps() -> None:
+    """The compiled calls of one SUMO step (truth steps 120-129) end where a driver change takes
+    effect (step 125) or the controller decides, here every 4 truth steps (a control step
+    shorter than SUMO's, which the scenario rules do not allow yet, is split the same way); no
+    split without a controlled AbV on the road."""
+
+    def chunks(**kw: object) -> list[tuple[int, int]]:
+        run = SimpleNamespace(changes=[(125, None)], jad=object(), abv_on_road=True, **kw)
+        out, kt = [], 120
+        while kt < 130:
+            m = chunk_end(run, kt, 130)  # type: ignore[arg-type]
+            out.append((kt, m))
+            kt = m
+            run.changes = [c for c in run.changes if c[0] > kt]
+        return out
+
+    assert chunks(every_ctrl=4) == [(120, 124), (124, 125), (125, 128), (128, 130)]
+    assert chunks(every_ctrl=10) == [(120, 125), (125, 130)]
+    assert chunks(every_ctrl=20) == [(120, 125), (125, 130)]
+    run = SimpleNamespace(changes=[], jad=None, abv_on_road=True, every_ctrl=4)
+    assert chunk_end(run, 120, 130) == 130  # type: ignore[arg-type]
