@@ -208,7 +208,9 @@ def test_truth_key_ignores_what_cannot_change_the_truth() -> None:
         assert truth_key(load_scenario("paper-proper-da", o.split("; "))) == truth_key(base), o
     # the paper's AbV is chosen by the trigger among the vehicles of the stream: a departure
     # time is not part of its truth, the extra vehicle of a fixed dispatch is
-    assert truth_key(load_scenario("paper-proper-da", ["jad.abv_depart_s=2000.0"])) == truth_key(base)
+    assert truth_key(load_scenario("paper-proper-da", ["jad.abv_depart_s=2000.0"])) == truth_key(
+        base
+    )
     for o in ["seed=2", "driver.T_s=1.3", "jad.dispatch='fixed'", "duration_s=7000.0"]:
         assert truth_key(load_scenario("paper-proper-da", [o])) != truth_key(base), o
 
