@@ -154,7 +154,7 @@ def test_common_set_delta_att_on_synthetic_tables(tmp_path: Path) -> None:
     for name, tab in (("j", J_TABLE), ("nj", NJ_TABLE)):
         (tmp_path / name).mkdir()
         tab.to_parquet(tmp_path / name / "travel_times.parquet")
-        pd.DataFrame({**end, "speed_mps": [20.0, 0.0]}).to_parquet(
+        pd.DataFrame({**end, "speed_mps": [20.0, 0.0], "is_abv": [False, False]}).to_parquet(
             tmp_path / name / "trajectories.parquet"
         )
     m = twin_comparison(s, tmp_path / "j", tmp_path / "nj")
