@@ -11,7 +11,8 @@ Two kinds of rule, written next to each claim in ``RESULTS.md``:
   where two cases are compared (DA against no DA, paired by seed). With one seed there is no
   interval: the value itself is compared and the verdict says "one seed".
 
-Only ``proper`` counts as a success; ``not-engaged``, ``no-jam`` and ``none`` never do.
+Only ``proper`` counts as a success; ``not-dispatched``, ``not-engaged``, ``no-jam`` and ``none``
+never do.
 The input is the paper summary (:func:`jadsumo.experiments.sweep.summarise`), with the
 ``base_case`` and ``seed`` columns; a metric a run does not have is NaN.
 """

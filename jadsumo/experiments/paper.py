@@ -178,7 +178,8 @@ _RESULTS_INTRO = [
     "road in both runs); positive = JAD helped. Outcome: `over` = arrived > 30 s late;",
     "`under` = ran into the jam (speed below v_si_min, or planned > 30 s early and braked",
     "by the queue ahead harder than slow-in does); else `proper`. Only `proper` is a",
-    "success; `not-engaged`, `no-jam` and `none` are counted apart and never as success.",
+    "success; `not-dispatched`, `not-engaged`, `no-jam` and `none` are counted apart and",
+    "never as success.",
 ]
 
 
