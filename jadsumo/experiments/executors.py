@@ -235,9 +235,20 @@ class LocalExecutor:
 # --------------------------------------------------------------------------- Ray
 
 
+def _import_ray() -> Any:
+    """Ray, imported with its ``uv run`` hook off: workers then use this interpreter and the
+    installed jadsumo (with its compiled numba cache), not an environment Ray would build from
+    a copy of the working directory (without the ``ray`` extra, so its workers die). Ray reads
+    the switch when it is imported, so it is set just before, and only for the Ray backend."""
+    os.environ.setdefault("RAY_ENABLE_UV_RUN_RUNTIME_ENV", "0")
+    import ray
+
+    return ray
+
+
 def ray_available() -> bool:
     try:
-        import ray  # noqa: F401
+        _import_ray()
     except ImportError:
         return False
     return True
@@ -260,13 +271,10 @@ class RayExecutor:
 
     def map(self, runs: list[Run], out_dir: Path, progress: bool = True) -> list[Result]:
         try:
-            import ray
+            ray = _import_ray()
         except ImportError:  # pragma: no cover - depends on the install
             raise RuntimeError("the Ray backend needs Ray: pip install 'jadsumo[ray]'") from None
         out_dir.mkdir(parents=True, exist_ok=True)
-        # workers use this interpreter and the installed jadsumo (with its compiled numba
-        # cache), not a copy of the working directory that Ray would build under `uv run`
-        os.environ.setdefault("RAY_ENABLE_UV_RUN_RUNTIME_ENV", "0")
         started = not ray.is_initialized()
         if started:
             kwargs: dict[str, Any] = {"log_to_driver": False, "include_dashboard": False}
