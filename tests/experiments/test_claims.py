@@ -99,10 +99,10 @@ def test_outcome_table_and_per_seed_table() -> None:
     s = summary([101, 102, 103], {("ue-noda", 102): "no-jam", ("oe-da", 103): "weird"})
     table = outcome_table(s)
     head = table.splitlines()[0]
-    assert head == ("| case | seeds | proper | under | over | not-engaged | no-jam | none | weird "
-                    "| missing |")  # fmt: skip
-    assert "| paper-ue-noda | 3 | 0 | 2 | 0 | 0 | 1 | 0 | 0 | 0 |" in table
-    assert "| paper-oe-da | 3 | 2 | 0 | 0 | 0 | 0 | 0 | 1 | 0 |" in table
+    assert head == ("| case | seeds | proper | under | over | not-dispatched | not-engaged | no-jam "
+                    "| none | weird | missing |")  # fmt: skip
+    assert "| paper-ue-noda | 3 | 0 | 2 | 0 | 0 | 0 | 1 | 0 | 0 | 0 |" in table
+    assert "| paper-oe-da | 3 | 2 | 0 | 0 | 0 | 0 | 0 | 0 | 1 | 0 |" in table
     md = results_markdown(s, [])
     # the per-seed rows carry the runs' own numbers
     for row in s.itertuples():
