@@ -206,7 +206,7 @@ def test_dry_run_lists_the_runs_and_writes_nothing(
                    "0 complete, 2 to run"]  # fmt: skip
     assert main(["paper", "--dry-run", "--out", "p"]) == 0
     last = capsys.readouterr().out.splitlines()[-1]
-    assert last == "38 runs (38 cases, 0 shared no-JAD twins) into p: 0 complete, 38 to run"
+    assert last == "163 runs (163 cases, 0 shared no-JAD twins) into p: 0 complete, 163 to run"
     assert _snapshot(tmp_path) == before
 
 

@@ -323,7 +323,10 @@ def test_ctrl_c_keeps_complete_runs_and_the_sweep_resumes(tmp_path: Path) -> Non
     out = tmp_path / "out"
     cmd = [sys.executable, "-m", "jadsumo.cli", "sweep", str(grid), "--out", str(out),
            "--jobs", "1", "--no-progress"]  # fmt: skip
-    proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    # SIGINT at its default in the child: a shell that started these tests in the background
+    # without job control set it to "ignore", and a child inherits that
+    proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True, start_new_session=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))  # fmt: skip
     deadline = time.monotonic() + 120
     while not (out / "seed-1" / "metrics.json").is_file():
         assert proc.poll() is None and time.monotonic() < deadline
