@@ -195,10 +195,13 @@ def vtype_xml(scenario: Scenario, type_id: str = CAR_TYPE, color: str = "1,1,0")
     """A vType whose SUMO IDM matches the driver parameters (used for insertion, and as the
     car-following model when SUMO drives itself, e.g. in the benchmark's reference run).
 
-    ``stepping`` equals the step so SUMO's IDM does one Euler step per simulation step, like
+    ``stepping`` equals SUMO's step so SUMO's IDM does one Euler step per simulation step, like
     the external harness. (Until the files were validated this attribute was misspelt
     ``idmStepping``, which SUMO ignores; its default stepping, 0.25 s, gives the same one
     iteration per step for every step up to 0.37 s, the 0.1 s and 0.01 s of every run so far.)
+    In sub-stepped mode the truth's step is shorter than SUMO's, and SUMO's own IDM, whose
+    speed jadsumo overrides, would iterate ``sub`` times per step for nothing: 1.5-1.9 s of
+    SUMO time per 1 800 s of default traffic, with identical tables.
     """
     d = scenario.driver
     return (
@@ -206,7 +209,7 @@ def vtype_xml(scenario: Scenario, type_id: str = CAR_TYPE, color: str = "1,1,0")
         f'decel="{d.beta_mps2:g}" emergencyDecel="9.0" apparentDecel="9.0" tau="{d.T_s:g}" '
         f'minGap="{d.s0_m:g}" delta="{d.delta:g}" length="{d.length_m:g}" '
         f'maxSpeed="{d.v_des_mps:g}" speedFactor="1" speedDev="0" '
-        f'stepping="{d.step_s:g}" color="{color}"/>'
+        f'stepping="{scenario.sumo_step_s:g}" color="{color}"/>'
     )
 
 
