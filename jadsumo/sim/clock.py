@@ -196,14 +196,8 @@ class CoSimulation:
         """Full-step mode: the truth model moves the platoon, the speeds go to SUMO, the loops
         measure the move; returns the wall time at the end."""
         plat = self.plat
-        n = len(plat.ids)
         v_new, idx, n_changed = self.advance(k)
-        if plat.n_fresh:
-            self.sim.take_control(plat.ids[n - plat.n_fresh :])
-            plat.n_fresh = 0
-        t1 = clock()
-        self.sim.set_speeds(plat.ids, idx[:n_changed], v_new)
-        self.stats.speed_commands += n_changed
+        t1 = self.send_speeds(idx[:n_changed], v_new)
         plat.v = v_new
         t2 = clock()
         self.meter.step(plat.pos, v_new, self.dt)
@@ -212,6 +206,18 @@ class CoSimulation:
         self.tm.set_speed += t2 - t1
         self.tm.loops += t2b - t2
         return t2b
+
+    def send_speeds(self, idx: NDArray[np.intp], v: FloatArray) -> float:
+        """Vehicles inserted since the last step come under control, then ``v[idx]`` goes to
+        SUMO for the vehicles ``idx``; returns the wall time just before sending."""
+        plat = self.plat
+        if plat.n_fresh:
+            self.sim.take_control(plat.ids[len(plat.ids) - plat.n_fresh :])
+            plat.n_fresh = 0
+        t1 = clock()
+        self.sim.set_speeds(plat.ids, idx, v)
+        self.stats.speed_commands += idx.size
+        return t1
 
     def advance(self, k: int) -> tuple[FloatArray, NDArray[np.intp], int]:
         """The truth's step k -> k + 1 at Δt_vt (the AbV by its command, if it has one): the

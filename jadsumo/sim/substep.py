@@ -46,12 +46,7 @@ def sub_steps(run: CoSimulation, k: int, t0: float) -> float:
     n_send = landing_speeds(
         plat.pos, plat.sumo_pos, plat.v_sumo, run.dt_sumo, plat.n_fresh, v_sumo, idx
     )
-    if plat.n_fresh:
-        run.sim.take_control(plat.ids[n - plat.n_fresh :])
-        plat.n_fresh = 0
-    t1 = clock()
-    run.sim.set_speeds(plat.ids, idx[:n_send], v_sumo)
-    run.stats.speed_commands += n_send
+    t1 = run.send_speeds(idx[:n_send], v_sumo)
     plat.v_sumo = v_sumo
     t2 = clock()
     run.tm.model += t1 - t0 - loops
