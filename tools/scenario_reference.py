@@ -3,8 +3,9 @@
 For every field of :mod:`jadsumo.scenario.schema` (the top level and each section): its
 type, default, unit (from the field name's suffix), the allowed values and its description.
 
-* The description is the comment beside the field in ``schema.py`` (or, failing that, the
-  comment block right above it); other comment blocks of a section become its notes.
+* The description is the comment beside the field in ``schema.py`` or
+  ``model_sections.py`` (or, failing that, the comment block right above it); other
+  comment blocks of a section become its notes.
 * The allowed values are the validator's own words: each field is set to values that are out
   of range (and off its step) in an otherwise default scenario, and the messages
   :func:`jadsumo.scenario.validation.validate` answers for that field are collected. Ranges
@@ -18,6 +19,7 @@ type, default, unit (from the field name's suffix), the allowed values and its d
 from __future__ import annotations
 
 import dataclasses
+import inspect
 import io
 import re
 import tokenize
@@ -25,11 +27,9 @@ import typing
 from pathlib import Path
 from typing import Any, Literal, get_args, get_origin
 
-from jadsumo.scenario import schema
 from jadsumo.scenario.errors import ScenarioError
 from jadsumo.scenario.schema import SECTIONS, TOP_LEVEL, Scenario, field_names
 
-SCHEMA_PY = Path(schema.__file__)
 UNITS = [  # longest suffix first
     ("_mps2", "m/s²"), ("_mps", "m/s"), ("_veh_km", "veh/km"), ("_veh_h", "veh/h"),
     ("_pct", "%"), ("_per_s", "1/s"), ("_m", "m"), ("_s", "s"),
@@ -63,8 +63,8 @@ def unit(name: str) -> str:
 
 def _class_comments(cls: type) -> tuple[dict[str, str], list[str]]:
     """A dataclass's field comments (beside, or failing that right above, each field) and
-    its other comment blocks, read from ``schema.py``."""
-    source = SCHEMA_PY.read_text("utf-8")
+    its other comment blocks, read from the module that defines it."""
+    source = Path(inspect.getfile(cls)).read_text("utf-8")
     lines = source.splitlines()
     start = next(i for i, line in enumerate(lines) if line.startswith(f"class {cls.__name__}"))
     end = next((i for i in range(start + 1, len(lines)) if lines[i].startswith(("class", "@"))),

@@ -12,7 +12,7 @@ min'ed with its own IDM+ acceleration when that brakes (:func:`abv_acceleration`
 drives by IDM+ ("free" before, "fast-out" after).
 
 **Parameters.** The law's parameters are the scenario's ``[jad]`` section itself,
-:class:`jadsumo.scenario.schema.JAD` (SI units, validated with the scenario: p_jst < p_jen <
+:class:`jadsumo.scenario.model_sections.JAD` (SI units, validated with the scenario: p_jst < p_jen <
 p_ep, a_si_min < 0 < a_si_max, 0 < v_si_min <= every v_des, Δt_c > 0). The desired speed
 v_des is an argument: the one in force at the time, which a mid-run driver change alters.
 
@@ -32,7 +32,7 @@ from __future__ import annotations
 
 from typing import Literal, TypeAlias
 
-from jadsumo.scenario.schema import JAD
+from jadsumo.scenario.model_sections import JAD
 
 __all__ = [
     "Fallback",

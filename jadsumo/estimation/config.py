@@ -35,8 +35,9 @@ class EstimationConfig:
     ``[estimation]`` (and ``detectors.period_s``), whose ranges and cross-field rules (bounds
     inside the CFL limit and below ρ_jam, θ_0 inside the bounds) are checked by
     :func:`jadsumo.scenario.validation.validate`; its defaults are those of
-    :class:`jadsumo.scenario.schema.Estimation`. ``occupancy_sd_rel`` and ``observation`` are
-    not scenario fields: the runs use their defaults here, tests and studies may replace them.
+    :class:`jadsumo.scenario.model_sections.Estimation`. ``occupancy_sd_rel`` and
+    ``observation`` are not scenario fields: the runs use their defaults
+    here, tests and studies may replace them.
 
     All defaults are **proposed** (assumptions, not from the paper), inside the ranges of
     models.md §4. They were chosen on SUMO truth (ci-breakdown seeds 1-3 and the default

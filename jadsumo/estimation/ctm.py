@@ -42,9 +42,9 @@ class CTMGrid:
 
     The one parameter type of the CTM, built from a validated scenario by :meth:`from_scenario`
     (the ranges and the tiling are checked by :func:`jadsumo.scenario.validation.validate`,
-    the defaults are those of :class:`jadsumo.scenario.schema.CTM`). θ is the CTM's state (the
-    EKF estimates it), so the functions of this module take it separately; ``theta_ini`` is
-    only its initial value.
+    the defaults are those of :class:`jadsumo.scenario.model_sections.CTM`). θ is the CTM's
+    state (the EKF estimates it), so the functions of this module take it separately;
+    ``theta_ini`` is only its initial value.
 
     Attributes:
         cell_m: Cell length Δp_s [m].

@@ -17,7 +17,8 @@ from jadsumo.experiments.executors import Run
 from jadsumo.experiments.seeds import parse_seeds, seeded_name
 from jadsumo.scenario.errors import ScenarioError
 from jadsumo.scenario.loading import load_scenario
-from jadsumo.scenario.schema import CTM, JAD, Detectors, Estimation, Scenario
+from jadsumo.scenario.model_sections import CTM, JAD, Estimation
+from jadsumo.scenario.schema import Detectors, Scenario
 
 GRID_KEYS = ("base", "set", "grid", "cases", "name", "seeds")
 

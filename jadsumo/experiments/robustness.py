@@ -26,7 +26,7 @@ import pandas as pd
 
 from jadsumo.experiments.claims import SIGNIFICANT_DETERIORATION_S
 from jadsumo.experiments.paper import PAPER_BASELINE, Case
-from jadsumo.scenario.schema import Estimation
+from jadsumo.scenario.model_sections import Estimation
 
 __all__ = [
     "RAIN",

@@ -21,18 +21,15 @@ from typing import Any, Literal
 
 from jadsumo.scenario.coerce import coerce_value
 from jadsumo.scenario.errors import ScenarioError, did_you_mean
+from jadsumo.scenario.model_sections import CTM, JAD, Estimation, Output
 from jadsumo.scenario.validation import validate
 
 __all__ = [
-    "CTM",
-    "JAD",
     "SECTIONS",
     "TOP_LEVEL",
     "Demand",
     "Detectors",
     "Driver",
-    "Estimation",
-    "Output",
     "Road",
     "Scenario",
     "Sumo",
@@ -127,98 +124,6 @@ class Detectors:
     fault_loops_m: tuple[float, ...] = ()  # the faulty loops' nominal chainages
     fault_from_s: float = 0.0  # the fault window (fault_from_s, fault_until_s]: start
     fault_until_s: float = 0.0  # the fault window's end
-
-
-@dataclass(frozen=True)
-class CTM:
-    """The estimator's sag CTM; ``v_fr_mps`` and the critical densities are the initial values.
-
-    In SI units for the CTM: :meth:`jadsumo.estimation.ctm.CTMGrid.from_scenario`.
-    """
-
-    cell_m: float = 100.0  # cell length Δp_s
-    step_s: float = 3.0  # CTM step Δt_s (CFL: v_fr·Δt_s ≤ Δp_s)
-    rho_jam_veh_km: float = 142.9  # jam density ρ_jam, 1/(s0 + L)
-    # the uphill section, from the sag's end p_se: the queue head of this truth stands there
-    sag_cells_from_m: float = 8900.0  # the cells from here to the exit have ρ_cr,sag
-    v_fr_mps: float = 27.0  # initial free-flow speed v_fr
-    rho_cr_nor_veh_km: float = 23.0  # initial critical density of the normal cells ρ_cr,nor
-    rho_cr_sag_veh_km: float = 18.0  # initial critical density of the sag cells ρ_cr,sag
-
-
-@dataclass(frozen=True)
-class Estimation:
-    """EKF settings (noise levels are proposed defaults, see reference/models.md §4).
-
-    In SI units for the estimator, and what the defaults rest on:
-    :class:`jadsumo.estimation.config.EstimationConfig`.
-    """
-
-    method: Literal["ekf", "open-loop"] = "ekf"  # EKF-CTM (with DA) or the CTM alone (no DA)
-    flow_sd_veh_h: float = 150.0  # flow observation noise sd (R)
-    occupancy_sd_pct: float = 1.0  # occupancy observation noise sd at low occupancy (R)
-    density_process_sd_veh_km: float = 2.0  # density process noise sd per CTM step (Q)
-    v_fr_walk_sd_mps: float = 0.1  # v_fr random-walk sd per period (Q)
-    rho_cr_walk_sd_veh_km: float = 0.1  # ρ_cr random-walk sd per period (Q)
-    density_init_sd_veh_km: float = 5.0  # initial density sd (P_0)
-    v_fr_init_sd_mps: float = 1.5  # initial v_fr sd (P_0)
-    rho_cr_init_sd_veh_km: float = 2.5  # initial ρ_cr sd (P_0)
-    v_fr_min_mps: float = 15.0  # lower bound of v_fr (clamped after each analysis)
-    v_fr_max_mps: float = 33.3  # upper bound of v_fr (CFL: <= ctm.cell_m/ctm.step_s)
-    rho_cr_min_veh_km: float = 10.0  # lower bound of both ρ_cr (clamped likewise)
-    rho_cr_max_veh_km: float = 40.0  # upper bound of both ρ_cr
-
-
-@dataclass(frozen=True)
-class JAD:
-    """Jam-absorption driving (paper eqs. 13-21).
-
-    ``abv`` puts the absorbing vehicle on the road, driving by IDM+ unless ``enabled``;
-    ``enabled`` lets the controller drive it. ``dispatch`` says which vehicle it is: ``fixed``,
-    an extra vehicle departing at ``abv_depart_s``; ``trigger``, the first vehicle of the stream
-    to enter after the estimate predicts a jam that delays a vehicle entering now by at least
-    ``trigger_delay_s`` (:meth:`jadsumo.control.controller.JADController.on_period`). A JAD run
-    is paired with its no-JAD twin (same scenario with ``enabled = false``) for the true
-    absorbing end time. The control law (:mod:`jadsumo.control.law`) takes this section itself
-    as its parameters.
-    """
-
-    enabled: bool = False  # the controller drives the AbV
-    abv: bool = False  # there is an absorbing vehicle (see dispatch)
-    # "fixed": an extra vehicle "abv" departing at abv_depart_s; "trigger": the first vehicle
-    # of the stream to enter after the estimate shows a jam that delays it by trigger_delay_s
-    dispatch: Literal["fixed", "trigger"] = "fixed"  # which vehicle is the AbV
-    abv_depart_s: float = 2400.0  # the AbV's departure time (fixed dispatch)
-    trigger_delay_s: float = 30.0  # predicted delay to p_ep that dispatches it (trigger)
-    p_jst_m: float = 0.0  # JAD start: slow-in from here (eq. 17)
-    p_jen_m: float = 8900.0  # JAD end: fast-out (IDM+) from here
-    p_ep_m: float = 9200.0  # the absorbing end point p_ep (eq. 16)
-    a_si_min_mps2: float = -1.0  # slow-in deceleration bound (eq. 20)
-    a_si_max_mps2: float = 1.0  # slow-in acceleration bound (eq. 20)
-    v_si_min_mps: float = 5.0  # the lowest slow-in speed (eq. 19)
-    control_step_s: float = 0.1  # control step Δt_c
-    horizon_s: float = 1800.0  # how far ahead the CTM is run for the shadow trajectory
-    # "bounded": the shadow accelerates no faster than the AbV's free-road IDM+ on the grade
-    # (jadsumo.control.shadow_bounded); "paper": eqs. 13-15, its cell's speed at once
-    shadow: Literal["bounded", "paper"] = "bounded"  # the shadow's motion model
-    twin: bool = True  # also run the no-JAD twin (for t_ep_true, outcome, delta_att)
-
-    @property
-    def extra_vehicle(self) -> bool:
-        """Whether the AbV is an extra vehicle of the route file (``fixed`` dispatch)."""
-        return self.abv and self.dispatch == "fixed"
-
-
-@dataclass(frozen=True)
-class Output:
-    """What the recorder keeps, and the window of the travel metrics."""
-
-    trajectory_period_s: float = 1.0  # trajectories.parquet sample period
-    fcd_period_s: float = 0.0  # SUMO's own FCD (RUN/sumo/fcd.parquet) period; 0 = off
-    # insertion-time window [t0, t1) [s] of the vehicles ATT, AFC, TTS and delay are taken
-    # over (jadsumo.analysis.travel); [] = automatic: from 0 to the last insertion that left the
-    # road
-    att_window_s: tuple[float, ...] = ()
 
 
 @dataclass(frozen=True)

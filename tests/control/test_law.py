@@ -19,7 +19,8 @@ from jadsumo.control.shadow import advance_shadow, shadow_from_speeds, shadow_tr
 from jadsumo.estimation.ctm import CTMGrid, ctm_step, wave_speed
 from jadsumo.estimation.periodic import PeriodicEstimation
 from jadsumo.scenario.errors import ScenarioError
-from jadsumo.scenario.schema import JAD, Driver, Scenario
+from jadsumo.scenario.model_sections import JAD
+from jadsumo.scenario.schema import Driver, Scenario
 from jadsumo.units import VEH_KM
 
 # Paper set-up: 10 km, Δp_s = 100 m, Δt_s = 3 s, sag cells from 8600 m; θ = [27, 23, 18 veh/km].
