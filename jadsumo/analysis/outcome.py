@@ -12,7 +12,7 @@ import numpy as np
 import pandas as pd
 from numpy.typing import ArrayLike
 
-from jadsumo.analysis.travel import abv_vehicle
+from jadsumo.analysis.travel import abv_vehicles
 from jadsumo.analysis.twin import twin_comparison
 from jadsumo.control.forecast import JAM_SPEED_MPS
 from jadsumo.rundir import read_table
@@ -187,23 +187,74 @@ def jad_metrics(scenario: Scenario, run: Path, twin: Path) -> dict[str, Any]:
     metrics of :func:`twin_comparison` (``delta_att_s`` = ATT_nj − ATT_j, ``delta_afc_ml`` =
     AFC_nj − AFC_j over the vehicle set of :mod:`jadsumo.analysis.travel`, common to both
     runs, …).
+
+    These keys are the first AbV's; ``n_abvs`` counts the AbVs. A sequential run
+    (``jad.mode = "sequential"``) adds ``abvs``, the same keys for every AbV in the order
+    dispatched, ``n_abv_<outcome>`` counts, and its ``outcome`` is
+    :func:`sequence_outcome` of theirs. The twin drives the same vehicles uncontrolled, so
+    each AbV's true end time is its own vehicle's crossing in the twin: exact for the first AbV;
+    a later AbV meets a jam the earlier ones have already changed, so its ``arrival_error_s``
+    is against the no-JAD traffic (its ``under`` still rests on the physics: held up, crawled).
     """
-    j = scenario.jad
     cols = ["t_s", "vehicle", "pos_m", "speed_mps"]
     traj_j = read_table(run / "trajectories.parquet", [*cols, "is_abv"])
     traj_n = read_table(twin / "trajectories.parquet", cols)
-    vid = abv_vehicle(traj_j)
-    if vid is None:  # a trigger that never fired: nothing was dispatched
+    vids = abv_vehicles(traj_j)
+    travel = twin_comparison(scenario, run, twin)
+    if not vids:  # a trigger that never fired: nothing was dispatched
         return {"outcome": "not-dispatched", "controller_engaged": False, "abv_vehicle": None,
-                **twin_comparison(scenario, run, twin)}  # fmt: skip
+                "n_abvs": 0, **travel}  # fmt: skip
+    pred = read_table(run / "predictions.parquet")
+    abv = read_table(run / "abv.parquet")
+    results = [
+        abv_result(scenario, traj_j, traj_n, _of(pred, k, vid), _of(abv, k, vid), vid)
+        for k, vid in enumerate(vids, start=1)
+    ]
+    out = {**results[0], "n_abvs": len(vids), **travel}
+    if scenario.jad.mode == "sequential":
+        out["abvs"] = [{"abv": k, **r} for k, r in enumerate(results, start=1)]
+        outcomes = [r["outcome"] for r in results]
+        out["outcome"] = sequence_outcome(outcomes)
+        for name in ("proper", "under", "over", "no-jam", "not-engaged", "none"):
+            out[f"n_abv_{name.replace('-', '_')}"] = outcomes.count(name)
+    return out
+
+
+def _of(table: pd.DataFrame, number: int, vehicle: str) -> pd.DataFrame:
+    """The rows of the ``number``-th AbV (tables written before the ``abv`` column: all)."""
+    if "abv" not in table.columns:
+        return table
+    return table[table["abv"].to_numpy() == number]
+
+
+def sequence_outcome(outcomes: list[RunOutcome]) -> RunOutcome:
+    """A sequential run's outcome from its AbVs': ``under`` if any AbV ran into a jam, else
+    ``over`` if any left a gap, else ``proper`` if any absorbed one properly, else the first
+    AbV's (``no-jam``, ``not-engaged``, ``none``)."""
+    for name in ("under", "over", "proper"):
+        if name in outcomes:
+            return name
+    return outcomes[0]
+
+
+def abv_result(
+    scenario: Scenario,
+    traj_j: pd.DataFrame,
+    traj_n: pd.DataFrame,
+    pred: pd.DataFrame,
+    abv: pd.DataFrame,
+    vid: str,
+) -> dict[str, Any]:
+    """One AbV's outcome and the numbers it rests on (see :func:`jad_metrics`), with its
+    predictions ``pred`` and control records ``abv``; the twin's same vehicle gives the true
+    end time."""
+    j = scenario.jad
     t_true = _crossing_time(traj_n, vid, j.p_ep_m)
     t_arr = _crossing_time(traj_j, vid, j.p_ep_m)
     v_min = _min_speed(traj_j, vid, j.p_jst_m, j.p_ep_m)
     v_min_nj = _min_speed(traj_n, vid, j.p_jst_m, j.p_ep_m)
-    pred = read_table(run / "predictions.parquet")
     before = pred[(pred["t_s"] <= (t_arr if t_arr is not None else np.inf))]["t_ep_s"].dropna()
     t_final = float(before.iloc[-1]) if len(before) else None
-    abv = read_table(run / "abv.parquet")
     slow = abv[abv["mode"] == "slow-in"]
     held = held_up_time(
         slow["speed_mps"].to_numpy(),
@@ -230,5 +281,4 @@ def jad_metrics(scenario: Scenario, run: Path, twin: Path) -> dict[str, Any]:
         "abv_min_speed_mps": v_min,
         "abv_min_speed_nj_mps": v_min_nj,
         "abv_held_up_s": held,
-        **twin_comparison(scenario, run, twin),
     }

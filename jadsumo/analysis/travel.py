@@ -10,8 +10,8 @@ import numpy as np
 import pandas as pd
 from numpy.typing import ArrayLike
 
+from jadsumo.control.abv_plan import ABV_ID
 from jadsumo.scenario.schema import Scenario
-from jadsumo.sim.network import ABV_ID
 from jadsumo.units import VEH_S_PER_VEH_H
 
 # --------------------------------------------------------------------------------------------
@@ -234,12 +234,18 @@ def abv_vehicle(traj: pd.DataFrame) -> str | None:
     """The AbV's vehicle id in a trajectory table (its ``is_abv`` rows), or None: the extra
     vehicle ``abv`` of a fixed dispatch, the vehicle of the stream a trigger dispatch chose, or
     none (no AbV, or a trigger that never fired; the twin of a trigger run has none)."""
+    ids = abv_vehicles(traj)
+    return ids[0] if ids else None
+
+
+def abv_vehicles(traj: pd.DataFrame) -> list[str]:
+    """Every AbV's vehicle id in a trajectory table (its ``is_abv`` rows) in the order they
+    entered (one in single mode; a sequential run's AbVs one after another)."""
     if "is_abv" not in traj.columns:
-        return ABV_ID if (traj["vehicle"] == ABV_ID).any() else None
-    ids = traj.loc[traj["is_abv"].to_numpy(dtype=bool), "vehicle"].unique()
-    if len(ids) > 1:
-        raise ValueError(f"is_abv: {len(ids)} vehicles are marked as the AbV, expected one")
-    return str(ids[0]) if len(ids) else None
+        return [ABV_ID] if (traj["vehicle"] == ABV_ID).any() else []
+    rows = traj.loc[traj["is_abv"].to_numpy(dtype=bool), ["t_s", "vehicle"]]
+    first = rows.groupby("vehicle", sort=False)["t_s"].min().sort_values(kind="stable")
+    return [str(v) for v in first.index]
 
 
 def abv_metrics(

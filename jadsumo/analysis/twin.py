@@ -4,6 +4,7 @@ vehicle set.
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Any
 
@@ -28,7 +29,9 @@ def twin_comparison(scenario: Scenario, run: Path, twin: Path) -> dict[str, Any]
     The set and its window are :func:`jadsumo.analysis.travel.att_set` over both runs' tables:
     ``att_j_s, att_nj_s, afc_j_ml, afc_nj_ml`` over it, ``delta_att_s`` = ATT_nj − ATT_j,
     ``delta_afc_ml`` = AFC_nj − AFC_j, ``delta_tts_veh_h`` = TTS_nj − TTS_j (= the delay
-    difference over the set), ``delta_att_vehicles``, ``delta_att_window_s``;
+    difference over the set), ``delay_j_veh_h``, ``delay_nj_veh_h`` (each run's delay over the
+    set) and ``delay_reduction_pct`` (the twin's delay that JAD took away, None without one),
+    ``delta_att_vehicles``, ``delta_att_window_s``;
     ``delta_delay_total_veh_h``: the difference of the road totals (every vehicle, those still
     on the road at the end included); and the twin's AbV (``abv_*_nj``: the JAD run's AbV, the
     same vehicle uncontrolled). Positive deltas =
@@ -54,6 +57,13 @@ def twin_comparison(scenario: Scenario, run: Path, twin: Path) -> dict[str, Any]
         "delta_att_s": json_number(nj["att_s"] - j["att_s"]),
         "delta_afc_ml": json_number(nj["afc_ml"] - j["afc_ml"]),
         "delta_tts_veh_h": (nj["tts_s"] - j["tts_s"]) / VEH_S_PER_VEH_H,
+        "delay_j_veh_h": j["delay_s"] / VEH_S_PER_VEH_H,
+        "delay_nj_veh_h": nj["delay_s"] / VEH_S_PER_VEH_H,
+        "delay_reduction_pct": json_number(
+            100.0 * (nj["delay_s"] - j["delay_s"]) / nj["delay_s"]
+            if nj["delay_s"] > 0
+            else math.nan
+        ),
         "delta_att_vehicles": len(ids),
         "delta_att_window_s": list(window),
         "delta_delay_total_veh_h": (delay_nj - delay_j) / VEH_S_PER_VEH_H,

@@ -22,6 +22,16 @@ meets the jam on its way to p_ep, and the jam is predicted to clear within the h
 is something to absorb and an end time to steer for. The clock then makes the first vehicle
 to enter the AbV (:attr:`JADController.dispatched_s`).
 
+Sequential JAD (``jad.mode = "sequential"``): once the current AbV has finished its slow-in
+(passed p_jen) and passed ``jad.release_m`` (or left the road), the trigger is checked again
+after every analysis, and each time it fires the next vehicle to enter becomes the next AbV,
+up to ``jad.max_abvs``; each AbV has its own plan (:class:`~jadsumo.control.abv_plan.AbVPlan`:
+its carried shadow and t_ep from the latest estimate). With ``release_m >= p_jen`` at most one
+AbV is on the slow-in section at a time; the earlier ones drive by IDM+ (fast-out).
+
+The oracle (``jad.prediction = "oracle"``, :class:`~jadsumo.control.oracle.TwinOracle`): the
+trigger and every t_ep come from the twin's true traffic instead of the estimate.
+
 The law's parameters are the scenario's ``[jad]``; its desired speed is the one in force at the
 control step (:func:`jadsumo.truth.drivers.driver_at`: ``driver.v_des_mps``, or a later
 ``driver.v_des_after_mps`` after a mid-run change such as rain).
@@ -31,13 +41,14 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
 
+from jadsumo.control.abv_plan import ABV_ID, AbVPlan, Prediction, Walk
 from jadsumo.control.forecast import JAM_SPEED_MPS, equilibrium_speed, predict_states
 from jadsumo.control.law import Fallback, Mode, abv_acceleration
+from jadsumo.control.oracle import TwinOracle
 from jadsumo.control.shadow import ShadowResult
 from jadsumo.control.shadow import shadow_trajectory as walk_shadow
 from jadsumo.control.shadow_bounded import bounded_shadow
@@ -49,79 +60,99 @@ from jadsumo.truth.drivers import driver_at
 log = logging.getLogger(__name__)
 
 
-@dataclass
-class Prediction:
-    t_s: float
-    shadow_pos_m: float
-    t_ep_s: float | None
-
-
 class JADController:
-    """Predicts t_ep once per period and commands the AbV every control step."""
+    """Dispatches the AbVs, predicts each one's t_ep once per period and commands the AbV on
+    the slow-in section every control step (:class:`~jadsumo.control.abv_plan.AbVPlan` holds
+    each AbV's plan)."""
 
     fallback: Fallback = "idm"
     """What the AbV does on [p_jst, p_jen] while there is no prediction
     (:data:`jadsumo.control.law.Fallback`)."""
 
-    def __init__(self, scenario: Scenario, estimation: PeriodicEstimation) -> None:
+    def __init__(
+        self, scenario: Scenario, estimation: PeriodicEstimation, oracle: TwinOracle | None = None
+    ) -> None:
         self.scenario = scenario
         self.est = estimation
         self.jad = scenario.jad
+        self.oracle = oracle
+        if self.jad.prediction == "oracle" and oracle is None:
+            raise ValueError("jad.prediction = 'oracle' needs the twin's traffic (oracle=...)")
         self.horizon_steps = math.ceil(self.jad.horizon_s / scenario.ctm.step_s)
         self.period_s = scenario.detectors.period_s
-        self.started = False
-        self.finished = False
-        self.t_ep: float | None = None
-        self._last: ShadowResult | None = None
-        self.predictions: list[Prediction] = []
-        self.abv_rows: list[tuple[float, float, float, float, str]] = []
+        self.plans: list[AbVPlan] = []
+        if self.jad.dispatch == "fixed":  # the extra vehicle: dispatched at its departure
+            self.plans.append(AbVPlan(1, self.jad.abv_depart_s, vehicle=ABV_ID))
         self.warnings: list[str] = []
-        # when the AbV was dispatched [s] (fixed: its departure), and the predicted delay of a
-        # vehicle entering at that time [s] (trigger only)
-        self.dispatched_s: float | None = (
-            self.jad.abv_depart_s if self.jad.dispatch == "fixed" else None
-        )
-        self.dispatch_delay_s: float | None = None
-        self.trigger_rows: list[tuple[float, float]] = []  # (t, predicted delay) until it fires
+        self.trigger_rows: list[tuple[float, float]] = []  # (t, predicted delay) of each check
+
+    # -- the current AbV (the last dispatched) ---------------------------------------------
+    @property
+    def plan(self) -> AbVPlan | None:
+        """The last AbV's plan (the one on or bound for the slow-in section), or None."""
+        return self.plans[-1] if self.plans else None
+
+    @property
+    def dispatched_s(self) -> float | None:
+        """When the first AbV was dispatched [s] (fixed: its departure), or None."""
+        return self.plans[0].dispatched_s if self.plans else None
+
+    @property
+    def dispatch_delay_s(self) -> float | None:
+        """The predicted delay to p_ep that fired the first AbV's trigger [s], or None."""
+        return self.plans[0].dispatch_delay_s if self.plans else None
+
+    @property
+    def awaiting_vehicle(self) -> bool:
+        """Whether a dispatch fired and the clock is to make the next vehicle the AbV."""
+        return self.plan is not None and self.plan.vehicle is None
+
+    @property
+    def started(self) -> bool:
+        return self.plan is not None and self.plan.started
+
+    @property
+    def t_ep(self) -> float | None:
+        """The current AbV's end time [s] (None: no prediction yet, or none in the horizon)."""
+        return None if self.plan is None else self.plan.t_ep
+
+    @property
+    def predictions(self) -> list[Prediction]:
+        return [p for plan in self.plans for p in plan.predictions]
+
+    @property
+    def abv_rows(self) -> list[tuple[float, float, float, float, str]]:
+        """The current AbV's control records (``t_s, pos_m, speed_mps, v_cmd_mps, mode``)."""
+        return [] if self.plan is None else self.plan.rows
+
+    def assign(self, vehicle: str) -> None:
+        """The clock made ``vehicle`` (the first to enter after the dispatch) the AbV."""
+        assert self.plan is not None and self.plan.vehicle is None
+        self.plan.vehicle = vehicle
 
     def on_period(
         self, t_s: float, abv_pos_m: float | None, abv_speed_mps: float | None = None
     ) -> None:
-        """Predict t_ep at the end of a period (after the analysis); ``abv_pos_m`` is the AbV's
-        chainage if it is on the road, else None, and ``abv_speed_mps`` its speed (the bounded
-        shadow starts from it; default: its cell's speed)."""
-        if self.finished:
+        """The end of a period (after the analysis): dispatch, or predict the current AbV's
+        t_ep; ``abv_pos_m`` is its chainage if it is on the road, else None, and
+        ``abv_speed_mps`` its speed (the bounded shadow starts from it; default: its cell's)."""
+        plan = self.plan
+        if plan is None or (plan.finished and self._released(abv_pos_m)):
+            if len(self.plans) < self.jad.n_abvs_max:
+                self._trigger(t_s)
             return
-        if self.dispatched_s is None:
-            self._trigger(t_s)
-            return
-        if self.started and (abv_pos_m is None or abv_pos_m > self.jad.p_jen_m):
-            self.finished = True  # slow-in is over (fast-out or gone): no more predictions
-            return
-        if not self.started:
-            if abv_pos_m is None or abv_pos_m < self.jad.p_jst_m:
-                return
-            self.started = True
-            shadow = abv_pos_m  # JAD start: the only time the AbV's own position is used
-            v0 = abv_speed_mps
-        else:
-            assert self._last is not None and self._last.carried_m is not None
-            shadow, v0 = self._last.carried_m, self._last.carried_v_mps
-        res = self._walk(shadow, v0, t_s, carry_s=self.period_s)
-        self._last = res
-        if res.t_ep_s is not None:
-            self.t_ep = res.t_ep_s
-        elif shadow < self.jad.p_ep_m:
-            msg = (
-                f"t = {t_s:g} s: the shadow (at {shadow:.0f} m) does not reach p_ep = "
-                f"{self.jad.p_ep_m:g} m within the {self.jad.horizon_s:g} s "
-                f"horizon; fallback: {self.fallback}"
-            )
+        if plan.vehicle is None:
+            return  # dispatched: waiting for the next vehicle to enter
+        walk = self._walk if self.oracle is None else self._oracle_walk(plan.vehicle)
+        warning = plan.update(t_s, abv_pos_m, abv_speed_mps, self.jad, self.period_s, walk)
+        if warning is not None:
+            msg = f"{warning}; fallback: {self.fallback}"
             log.warning(msg)
             self.warnings.append(msg)
-            self.t_ep = None
-        # else: the carried shadow has passed p_ep: keep the last t_ep
-        self.predictions.append(Prediction(t_s, shadow, self.t_ep))
+
+    def _released(self, abv_pos_m: float | None) -> bool:
+        """Whether the finished current AbV has passed ``jad.release_m`` (or left the road)."""
+        return abv_pos_m is None or abv_pos_m >= self.jad.release_m
 
     def _states(self) -> FloatArray:
         """The CTM run ahead over the horizon from the current estimate."""
@@ -149,30 +180,48 @@ class JADController:
             self.scenario.road, carry_s,
         )  # fmt: skip
 
+    def _oracle_walk(self, vehicle: str) -> Walk:
+        """The oracle's shadow: the twin's trajectory of ``vehicle`` (:class:`TwinOracle`)."""
+        oracle = self.oracle
+        assert oracle is not None
+
+        def walk(p0_m: float, v0_mps: float | None, t_s: float, carry_s: float) -> ShadowResult:
+            return oracle.shadow(vehicle, t_s, carry_s)
+
+        return walk
+
     def _trigger(self, t_s: float) -> None:
-        """Fire the trigger dispatch if a vehicle entering now is predicted to be delayed by at
+        """Dispatch the next AbV if a vehicle entering now is predicted to be delayed by at
         least ``jad.trigger_delay_s`` on its way to p_ep (see the module docstring)."""
+        delay = self._oracle_delay(t_s) if self.oracle is not None else self._estimate_delay(t_s)
+        self.trigger_rows.append((t_s, math.nan if delay is None else delay))
+        if delay is not None and delay >= self.jad.trigger_delay_s:
+            self.plans.append(AbVPlan(len(self.plans) + 1, t_s, delay))
+
+    def _estimate_delay(self, t_s: float) -> float | None:
+        """The estimate's delay of a vehicle entering now: None if the estimate shows no jam
+        between p_jst and p_ep, or the shadow from the entrance does not reach p_ep."""
         est, grid = self.est.estimator, self.est.grid
         theta = est.theta
         lo, hi = np.searchsorted(grid.edges_m, [self.jad.p_jst_m, self.jad.p_ep_m], side="right")
         v_now = equilibrium_speed(est.densities, theta, grid)[max(lo - 1, 0) : hi]
         if not (v_now < JAM_SPEED_MPS).any():  # the estimate shows no jam on the way to p_ep
-            self.trigger_rows.append((t_s, math.nan))
-            return
+            return None
         res = self._walk(0.0, None, t_s)
         if res.t_ep_s is None:  # not through within the horizon: no end time to steer for
-            self.trigger_rows.append((t_s, math.nan))
-            return
-        delay = res.t_ep_s - t_s - self.jad.p_ep_m / float(theta[0])
-        self.trigger_rows.append((t_s, delay))
-        if delay >= self.jad.trigger_delay_s:
-            self.dispatched_s, self.dispatch_delay_s = t_s, delay
+            return None
+        return res.t_ep_s - t_s - self.jad.p_ep_m / float(theta[0])
+
+    def _oracle_delay(self, t_s: float) -> float | None:
+        """The twin's delay of the next vehicle to enter, against the desired speed."""
+        assert self.oracle is not None
+        return self.oracle.delay_s(t_s, driver_at(self.scenario, t_s).v_des_mps)
 
     def acceleration(
         self, t_s: float, pos_m: float, v_mps: float, a_des: float
     ) -> tuple[float, Mode]:
-        """The AbV's acceleration [m/s²] for the next control step (eq. 17), with the desired
-        speed in force at ``t_s``."""
+        """The current AbV's acceleration [m/s²] for the next control step (eq. 17), with the
+        desired speed in force at ``t_s``."""
         v_des = driver_at(self.scenario, t_s).v_des_mps
         return abv_acceleration(
             pos_m,
@@ -187,21 +236,42 @@ class JADController:
         )
 
     def record(self, t_s: float, pos_m: float, v_mps: float, v_cmd: float, mode: str) -> None:
-        self.abv_rows.append((t_s, pos_m, v_mps, v_cmd, mode))
+        """One control step of the current AbV."""
+        if self.plan is not None:
+            self.plan.rows.append((t_s, pos_m, v_mps, v_cmd, mode))
 
     # -- tables ------------------------------------------------------------------------------
     def predictions_table(self) -> pd.DataFrame:
-        """``t_s, shadow_pos_m, t_ep_s`` (NaN where no t_ep could be predicted)."""
+        """``abv, t_s, shadow_pos_m, t_ep_s`` of every AbV (NaN where no t_ep was predicted)."""
+        return _concat([p.predictions_table() for p in self.plans], AbVPlan(0, 0.0))
+
+    def abv_table(self) -> pd.DataFrame:
+        """``abv, vehicle, t_s, pos_m, speed_mps, v_cmd_mps, mode`` every control step an AbV
+        was commanded on the road."""
+        tables = [p.abv_table() for p in self.plans]
+        return _concat(tables, AbVPlan(0, 0.0), abv=True)
+
+    def dispatch_table(self) -> pd.DataFrame:
+        """``abv, vehicle, dispatch_s, dispatch_delay_s`` of every AbV dispatched."""
         return pd.DataFrame(
             {
-                "t_s": [p.t_s for p in self.predictions],
-                "shadow_pos_m": [p.shadow_pos_m for p in self.predictions],
-                "t_ep_s": [math.nan if p.t_ep_s is None else p.t_ep_s for p in self.predictions],
+                "abv": pd.Series([p.number for p in self.plans], dtype="int64"),
+                "vehicle": pd.Series([p.vehicle for p in self.plans], dtype="object"),
+                "dispatch_s": pd.Series([p.dispatched_s for p in self.plans], dtype="float64"),
+                "dispatch_delay_s": pd.Series(
+                    [_nan(p.dispatch_delay_s) for p in self.plans], dtype="float64"
+                ),
             }
         )
 
-    def abv_table(self) -> pd.DataFrame:
-        """``t_s, pos_m, speed_mps, v_cmd_mps, mode`` every control step the AbV is on the road."""
-        return pd.DataFrame(
-            self.abv_rows, columns=["t_s", "pos_m", "speed_mps", "v_cmd_mps", "mode"]
-        )
+
+def _nan(x: float | None) -> float:
+    return math.nan if x is None else x
+
+
+def _concat(tables: list[pd.DataFrame], empty: AbVPlan, abv: bool = False) -> pd.DataFrame:
+    """The plans' tables one after another (an empty plan's table, with its columns and
+    types, when there is none)."""
+    if not tables:
+        return empty.abv_table() if abv else empty.predictions_table()
+    return pd.concat(tables, ignore_index=True)

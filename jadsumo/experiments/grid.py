@@ -266,7 +266,9 @@ def plan(cases: list[SweepCase]) -> Plan:
     """The runs of a sweep: every case, plus one shared twin per distinct truth of JAD cases.
 
     JAD cases are run without their own twin (``jad.twin = false``) and scored against the
-    shared one; a no-JAD case with the AbV on the road is used as the twin of its truth.
+    shared one (except the oracle's, ``jad.prediction = "oracle"``, which predicts from its
+    own twin while it runs); a no-JAD case with the AbV on the road is used as the twin of its
+    truth.
     """
     twins: dict[str, str] = {}
     for c in cases:
@@ -277,7 +279,7 @@ def plan(cases: list[SweepCase]) -> Plan:
     extra: dict[str, Run] = {}
     for c in cases:
         s = c.scenario
-        if s.jad.enabled:
+        if s.jad.enabled and s.jad.prediction != "oracle":  # the oracle reads its own twin
             key = truth_key(s)
             if key not in twins:
                 name = f"twin-{key}"

@@ -16,6 +16,7 @@ from jadsumo.analysis.estimation_scores import estimation_products
 from jadsumo.analysis.outcome import jad_metrics
 from jadsumo.analysis.travel import insertion_delay, travel_metrics
 from jadsumo.control.controller import JADController
+from jadsumo.control.oracle import TwinOracle
 from jadsumo.estimation.periodic import PeriodicEstimation
 from jadsumo.rundir import (
     OutputRefused,
@@ -92,14 +93,27 @@ def run_scenario(
             (tmp / "twin").mkdir()
             twin_metrics = _execute(twin, tmp / "twin", progress)
             write_marker(tmp / "twin", "run")
-        metrics = _execute(scenario, tmp, progress)
+        oracle = None
+        if twin_metrics is not None and scenario.jad.prediction == "oracle":
+            oracle = twin_oracle(scenario, tmp / "twin")
+        metrics = _execute(scenario, tmp, progress, oracle)
         if twin_metrics is not None:
             metrics.update(jad_metrics(scenario, tmp, tmp / "twin"))
             write_json(metrics, tmp / "metrics.json")
     return metrics
 
 
-def _execute(scenario: Scenario, tmp: Path, progress: bool) -> dict[str, Any]:
+def twin_oracle(scenario: Scenario, twin: Path) -> TwinOracle:
+    """The oracle of ``jad.prediction = "oracle"``: the twin's true traffic
+    (:class:`~jadsumo.control.oracle.TwinOracle`)."""
+    travel = read_table(twin / "travel_times.parquet", ["vehicle", "depart_s"])
+    traj = read_table(twin / "trajectories.parquet", ["t_s", "vehicle", "pos_m"])
+    return TwinOracle(travel, traj, scenario.jad.p_ep_m)
+
+
+def _execute(
+    scenario: Scenario, tmp: Path, progress: bool, oracle: TwinOracle | None = None
+) -> dict[str, Any]:
     """One simulation with its estimator (and controller), all files written into ``tmp``."""
     wall0 = time.perf_counter()
     outputs = SumoOutputs(tmp / SUMO_DIR, scenario.output.fcd_period_s)
@@ -108,7 +122,7 @@ def _execute(scenario: Scenario, tmp: Path, progress: bool) -> dict[str, Any]:
     command = sumo_command(scenario, files.net, files.routes, files.loops, extra=outputs.options())
     write_sumocfg(command, outputs.sumocfg, scenario.name)
     estimation = PeriodicEstimation(scenario)
-    jad = JADController(scenario, estimation) if scenario.jad.enabled else None
+    jad = JADController(scenario, estimation, oracle) if scenario.jad.enabled else None
     rec, stats, timings = simulate(
         scenario, files, command, progress=progress, estimation=estimation, jad=jad
     )
@@ -145,7 +159,7 @@ def _execute(scenario: Scenario, tmp: Path, progress: bool) -> dict[str, Any]:
         "max_sync_error_m": stats.max_sync_error_m,
         "max_sync_error_mps": stats.max_sync_error_mps,
         **est_metrics,
-        **({} if jad is None else dispatch_metrics(jad, rec.abv_id)),
+        **({} if jad is None else dispatch_metrics(jad)),
         "jad_warnings": [] if jad is None else jad.warnings,
         "timings_s": timings.as_dict(),
         "wall_s": round(time.perf_counter() - wall0, 3),
@@ -154,15 +168,20 @@ def _execute(scenario: Scenario, tmp: Path, progress: bool) -> dict[str, Any]:
     return metrics
 
 
-def dispatch_metrics(jad: JADController, abv_id: str | None) -> dict[str, Any]:
-    """How the AbV was dispatched: ``abv_vehicle`` (its id), ``abv_dispatch_s`` (fixed: its
-    scheduled departure; trigger: when the trigger fired, None if it never did) and
-    ``abv_dispatch_delay_s`` (trigger: the predicted delay to p_ep that fired it)."""
+def dispatch_metrics(jad: JADController) -> dict[str, Any]:
+    """How the AbVs were dispatched: ``abv_vehicle`` (the first AbV's id), ``abv_dispatch_s``
+    (fixed: its scheduled departure; trigger: when the trigger fired, None if it never did),
+    ``abv_dispatch_delay_s`` (trigger: the predicted delay to p_ep that fired it); and for
+    every AbV (one in single mode) ``n_abvs``, ``abv_vehicles``, ``abv_dispatches_s``."""
+    first = jad.plans[0] if jad.plans else None
     return {
-        "abv_vehicle": abv_id,
+        "abv_vehicle": None if first is None else first.vehicle,
         "abv_dispatch": jad.jad.dispatch,
         "abv_dispatch_s": jad.dispatched_s,
         "abv_dispatch_delay_s": jad.dispatch_delay_s,
+        "n_abvs": sum(p.vehicle is not None for p in jad.plans),
+        "abv_vehicles": [p.vehicle for p in jad.plans if p.vehicle is not None],
+        "abv_dispatches_s": [p.dispatched_s for p in jad.plans if p.vehicle is not None],
     }
 
 

@@ -226,6 +226,8 @@ def summarise(out_dir: Path, p: Plan, results: list[Result] | None = None) -> pd
             if twin is not None and _complete(out_dir / twin):
                 j = jad_metrics(c.scenario, run, out_dir / twin)
                 row.update({k: j.get(k) for k in JAD_METRICS})
+            elif c.scenario.jad.enabled:  # scored against its own twin (the oracle's)
+                row.update({k: m.get(k) for k in JAD_METRICS})
         rows.append(row)
     return pd.DataFrame(rows)
 

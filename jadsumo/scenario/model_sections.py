@@ -86,6 +86,19 @@ class JAD:
     # (jadsumo.control.shadow_bounded); "paper": eqs. 13-15, its cell's speed at once
     shadow: Literal["bounded", "paper"] = "bounded"  # the shadow's motion model
     twin: bool = True  # also run the no-JAD twin (for t_ep_true, outcome, delta_att)
+    # "single": one AbV; "sequential": after an AbV has passed release_m, the trigger may
+    # dispatch the next, up to max_abvs (jadsumo.control.controller)
+    mode: Literal["single", "sequential"] = "single"  # one AbV, or AbVs one after another
+    max_abvs: int = 5  # the most AbVs a sequential run dispatches
+    release_m: float = 8900.0  # the chainage an AbV must pass before the next may go
+    # "estimate": the end time and the trigger from the estimate (the EKF, or the open loop);
+    # "oracle": from the twin's true traffic (the same vehicles uncontrolled), an upper bound
+    prediction: Literal["estimate", "oracle"] = "estimate"  # what t_ep is predicted from
+
+    @property
+    def n_abvs_max(self) -> int:
+        """The most AbVs the run dispatches: ``max_abvs`` in sequential mode, else 1."""
+        return self.max_abvs if self.mode == "sequential" else 1
 
     @property
     def extra_vehicle(self) -> bool:

@@ -132,6 +132,26 @@ def validate_jad(s: Scenario) -> None:
             j.trigger_delay_s,
             f"must be in [0, jad.horizon_s = {j.horizon_s:g})",
         )
+    validate_sequence(s)
+
+
+def validate_sequence(s: Scenario) -> None:
+    """``[jad]``'s sequential and oracle fields: several AbVs come from the stream (trigger
+    dispatch), one at a time on the slow-in section; the oracle needs the twin."""
+    j = s.jad
+    if not 1 <= j.max_abvs <= 100:
+        fail("jad.max_abvs", j.max_abvs, "must be an integer in [1, 100]")
+    if not j.p_jen_m <= j.release_m <= s.road.length_m:
+        fail(
+            "jad.release_m",
+            j.release_m,
+            f"must be in [jad.p_jen_m = {j.p_jen_m:g}, road.length_m = {s.road.length_m:g}] "
+            "(one AbV at a time on the slow-in section)",
+        )
+    if j.mode == "sequential" and j.dispatch != "trigger":
+        fail("jad.mode", "sequential", "needs jad.dispatch = 'trigger' (AbVs of the stream)")
+    if j.prediction == "oracle" and j.enabled and not j.twin:
+        fail("jad.prediction", "oracle", "needs jad.twin = true (it predicts from the twin)")
 
 
 def validate_output(s: Scenario) -> None:

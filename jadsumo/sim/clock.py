@@ -33,12 +33,13 @@ import numpy as np
 from numpy.typing import NDArray
 from tqdm import tqdm
 
+from jadsumo.control.abv_plan import ABV_ID
 from jadsumo.control.controller import JADController
 from jadsumo.estimation.periodic import PeriodicEstimation
 from jadsumo.numeric import FloatArray
 from jadsumo.scenario.schema import Scenario
 from jadsumo.sim.hooks import SimHooks
-from jadsumo.sim.network import ABV_ID, ABV_RGBA, NetworkFiles, loop_chainages, loop_ids
+from jadsumo.sim.network import ABV_RGBA, NetworkFiles, loop_chainages, loop_ids
 from jadsumo.sim.platoon import Platoon, sync_errors
 from jadsumo.sim.recorder import Recorder
 from jadsumo.sim.stats import RunStats, Timings
@@ -148,8 +149,8 @@ class CoSimulation:
         self.meter = LoopMeter(sim.loop_positions(self.det_ids), scenario.driver.length_m)
         self.stats, self.tm, self.plat = RunStats(), Timings(), Platoon()
         self.abv_on_road = False
-        # the AbV's SUMO id: the extra vehicle of a fixed dispatch, or (trigger dispatch) the
-        # first vehicle to enter after the controller's trigger fired
+        # the current AbV's SUMO id: the extra vehicle of a fixed dispatch, or (trigger
+        # dispatch) the first vehicle to enter after the controller's trigger last fired
         self.abv_id: str | None = ABV_ID if scenario.jad.extra_vehicle else None
         # the AbV's commanded acceleration (held over a control step), and its chainage and
         # mode at the last control step
@@ -251,8 +252,8 @@ class CoSimulation:
         """The AbV's index (-1: no controlled AbV on the road) and its commanded acceleration
         for step k (NaN: it drives by IDM+). Every control step the controller decides, from
         the AbV's own IDM+ acceleration of this step; the command holds until the next."""
-        if self.jad is None or not self.abv_on_road:
-            return -1, np.nan
+        if self.jad is None or not self.abv_on_road or self.jad.awaiting_vehicle:
+            return -1, np.nan  # (awaiting: the last AbV has passed p_jen, the next not in yet)
         plat = self.plat
         assert self.abv_id is not None
         i = plat.ids.index(self.abv_id)
@@ -279,9 +280,10 @@ class CoSimulation:
             g0 = np.interp(pos, self.table_lane, self.table_grade)
             plat.append(departed, pos, sim.speeds(departed), g0)
             self.rec.departures(departed, t_now)
-            if self.abv_id is None and self.jad is not None and self.jad.dispatched_s is not None:
+            if self.jad is not None and self.jad.awaiting_vehicle:
                 self.abv_id = departed[0]  # trigger dispatch: the first to enter after it fired
-                self.rec.abv_id = self.abv_id
+                self.jad.assign(self.abv_id)
+                self.rec.abv_ids.append(self.abv_id)
                 self.sim.set_color(self.abv_id, ABV_RGBA)
             if self.abv_id in departed:
                 self.abv_on_road = True

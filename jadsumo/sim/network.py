@@ -18,6 +18,7 @@ from xml.sax.saxutils import quoteattr
 import numpy as np
 from numpy.typing import NDArray
 
+from jadsumo.control.abv_plan import ABV_ID
 from jadsumo.numeric import FloatArray
 from jadsumo.scenario.schema import Road, Scenario
 from jadsumo.sim.sumo import sumo_home
@@ -220,7 +221,6 @@ def demand_arrivals(scenario: Scenario) -> NDArray[np.float64]:
     return arrival_times(d.time_s, d.flow_veh_h, scenario.duration_s, d.arrivals, rng)
 
 
-ABV_ID = "abv"
 ABV_TYPE = "abv"
 ABV_COLOR = "0.6,0,0.8"  # purple, as the paper's Fig. 5
 ABV_RGBA = (153, 0, 204, 255)  # the same colour, for a vehicle of the stream made the AbV

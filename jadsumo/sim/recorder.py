@@ -13,9 +13,9 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from jadsumo.control.abv_plan import ABV_ID
 from jadsumo.numeric import FloatArray
 from jadsumo.scenario.schema import Scenario
-from jadsumo.sim.network import ABV_ID
 from jadsumo.truth.loops import LoopReading
 
 
@@ -41,8 +41,9 @@ class Recorder:
         self.arrive_s: dict[str, float] = {}
         self.fuel_ml: dict[str, float] = {}  # VT-Micro over the whole trip, at arrival
         self.pending = 0
-        # the AbV's id (``is_abv`` of the trajectories); the clock sets it at a trigger dispatch
-        self.abv_id: str | None = ABV_ID if scenario.jad.extra_vehicle else None
+        # the AbVs' ids (``is_abv`` of the trajectories); the clock adds one at each trigger
+        # dispatch
+        self.abv_ids: list[str] = [ABV_ID] if scenario.jad.extra_vehicle else []
 
     # -- collection (hot path: keep cheap) -------------------------------------------------
     def departures(self, ids: tuple[str, ...], t: float) -> None:
@@ -110,7 +111,7 @@ class Recorder:
                 "pos_m": np.concatenate([p for _, _, p, _, _ in self._traj]),
                 "speed_mps": np.concatenate([v for _, _, _, v, _ in self._traj]),
                 "accel_mps2": np.concatenate([a for *_, a in self._traj]),
-                "is_abv": np.array([v == self.abv_id for v in ids], dtype=bool),
+                "is_abv": pd.Index(ids, dtype=object).isin(self.abv_ids),
             }
         )
 

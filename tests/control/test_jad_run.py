@@ -61,7 +61,10 @@ def test_jad_run_writes_the_contract_and_its_twin(jad_run: Path) -> None:
 def test_abv_follows_the_jad_law(jad_run: Path) -> None:
     abv = pd.read_parquet(jad_run / "abv.parquet")
     s = load_scenario(jad_run / "scenario.toml")
-    assert list(abv.columns) == ["t_s", "pos_m", "speed_mps", "v_cmd_mps", "mode"]
+    assert list(abv.columns) == [
+        "abv", "vehicle", "t_s", "pos_m", "speed_mps", "v_cmd_mps", "mode"
+    ]  # fmt: skip
+    assert (abv["abv"] == 1).all() and (abv["vehicle"] == "abv").all()  # one AbV, the extra one
     assert set(abv["mode"]) <= {"free", "slow-in", "fast-out", "hold"}
     slow = abv[abv["mode"] == "slow-in"]
     assert len(slow) > 100
@@ -83,7 +86,8 @@ def test_abv_follows_the_jad_law(jad_run: Path) -> None:
 
 def test_predictions_carry_the_shadow(jad_run: Path) -> None:
     pred = pd.read_parquet(jad_run / "predictions.parquet")
-    assert list(pred.columns) == ["t_s", "shadow_pos_m", "t_ep_s"]
+    assert list(pred.columns) == ["abv", "t_s", "shadow_pos_m", "t_ep_s"]
+    assert (pred["abv"] == 1).all()
     assert len(pred) >= 3
     assert (np.diff(pred.t_s) == 60.0).all()
     assert (np.diff(pred.shadow_pos_m) > 0).all()  # the carried shadow moves downstream

@@ -382,7 +382,8 @@ def test_controller_uses_the_desired_speed_in_force() -> None:
     rain = {"change_at_s": [1200.0], "T_after_s": [1.4], "v_des_after_mps": [24.3]}
     s = Scenario().replace({f"driver.{k}": v for k, v in rain.items()})
     jad = JADController(s, PeriodicEstimation(s))
-    jad.started, jad.t_ep = True, 900.0  # late (t_ep <= t): v_si = v_des (eq. 21)
+    assert jad.plan is not None  # the AbV of the default (fixed) dispatch
+    jad.plan.started, jad.plan.t_ep = True, 900.0  # late (t_ep <= t): v_si = v_des (eq. 21)
     # v = 24.25: before the change a_si = (27 − 24.25)/0.1 ⇒ a_si_max = 1; after it
     # (24.3 − 24.25)/0.1 = 0.5 = (v_des − v)/Δt_c (eq. 19, lands on the new v_des).
     assert jad.acceleration(1199.9, 1000.0, 24.25, 0.3) == (1.0, "slow-in")
