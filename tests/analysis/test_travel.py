@@ -22,9 +22,9 @@ from jadsumo.analysis.travel import (
     travel_scores,
 )
 from jadsumo.analysis.twin import twin_comparison
+from jadsumo.control.abv_plan import ABV_ID
 from jadsumo.experiments.run import run_scenario
 from jadsumo.scenario.loading import load_scenario
-from jadsumo.control.abv_plan import ABV_ID
 from jadsumo.truth.idm import compensate_gradient, gradient_accel, idm_plus_accel
 from jadsumo.truth.road import grade
 
