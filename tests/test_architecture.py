@@ -216,9 +216,14 @@ def _root_public(module: str) -> set[str]:
     return set(jadsumo.__all__) if module == "jadsumo" else set()
 
 
+#: dotted names that are not modules: the plug-ins' entry-point groups (jadsumo.scenario.plugins)
+ENTRY_POINT_GROUPS = {"jadsumo.estimators", "jadsumo.controllers"}
+
+
 def _dangling_references(text: str) -> list[str]:
     bad = []
-    for ref in sorted(set(re.findall(r"\bjadsumo(?:\.[A-Za-z_][A-Za-z0-9_]*)+", text))):
+    refs = set(re.findall(r"\bjadsumo(?:\.[A-Za-z_][A-Za-z0-9_]*)+", text)) - ENTRY_POINT_GROUPS
+    for ref in sorted(refs):
         parts = ref.split(".")
         k = max(i for i in range(1, len(parts) + 1) if ".".join(parts[:i]) in MODULES or i == 1)
         module = ".".join(parts[:k])

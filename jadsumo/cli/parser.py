@@ -136,10 +136,10 @@ def _add_estimate(sub: argparse._SubParsersAction[_Parser]) -> None:
     p.add_argument("run_dir", type=Path, help="a finished run directory, whose loop data are used")
     p.add_argument(
         "--method",
-        choices=["ekf", "open-loop"],
         default="ekf",
-        help="ekf: the EKF-CTM (with DA); open-loop: the CTM alone (without DA) "
-        "(default: %(default)s)",
+        help="the estimator, as estimation.method: ekf (the EKF-CTM, with DA), enkf (the "
+        "ensemble Kalman filter, with DA), open-loop (the CTM alone, without DA), an entry "
+        "point of jadsumo.estimators or package.module:Class (default: %(default)s)",
     )
     p.add_argument("--out", type=Path, help="default: RUN_DIR/estimate-<method>")
     p.add_argument(

@@ -6,8 +6,8 @@ densities [veh/m] per Δt_s, random walks of θ = [v_fr (m/s), ρ_cr,nor, ρ_cr,
 built from them: Q (eq. 9), P_0 and R (eq. 12), all diagonal; built from the scenario by
 :meth:`EstimationConfig.from_scenario`. The defaults (the scenario's) are **proposed**
 (assumptions; reference/models.md §4 gives the ranges); see :class:`EstimationConfig` for what
-they rest on. The estimators themselves are in :mod:`jadsumo.estimation.ekf` and
-:mod:`jadsumo.estimation.base`.
+they rest on. The estimators themselves are in :mod:`jadsumo.estimation.ekf`,
+:mod:`jadsumo.estimation.enkf` and :mod:`jadsumo.estimation.base`.
 """
 
 from __future__ import annotations
@@ -86,6 +86,8 @@ class EstimationConfig:
             occupancy [-] (not a scenario field; 0.2, >= 0).
         observation: ``"period-mean"`` (default) or ``"instantaneous"`` (h(x) at the analysis
             time, eq. 10 read literally); not a scenario field.
+        ensemble_size: Members of an ensemble filter (``ensemble_size``, 50; >= 2).
+        seed: The seed of an ensemble filter's random draws (the scenario's ``seed``, 0).
     """
 
     flow_sd_vps: float
@@ -103,6 +105,8 @@ class EstimationConfig:
     observation_period_s: float
     occupancy_sd_rel: float = 0.2
     observation: Literal["period-mean", "instantaneous"] = "period-mean"
+    ensemble_size: int = 50
+    seed: int = 0
 
     def __post_init__(self) -> None:
         # the two settings that are not scenario fields (those are validated with the scenario)
@@ -110,6 +114,8 @@ class EstimationConfig:
             raise ValueError(
                 f"estimation.occupancy_sd_rel: {self.occupancy_sd_rel!r}, must be >= 0"
             )
+        if self.ensemble_size < 2:
+            raise ValueError(f"estimation.ensemble_size: {self.ensemble_size!r}, must be >= 2")
         if self.observation not in OBSERVATIONS:
             raise ValueError(
                 f"estimation.observation: {self.observation!r}, must be one of {list(OBSERVATIONS)}"
@@ -134,6 +140,8 @@ class EstimationConfig:
             rho_cr_min_vpm=veh_km_to_si(e.rho_cr_min_veh_km),
             rho_cr_max_vpm=veh_km_to_si(e.rho_cr_max_veh_km),
             observation_period_s=scenario.detectors.period_s,
+            ensemble_size=e.ensemble_size,
+            seed=scenario.seed,
         )
 
     @property

@@ -12,8 +12,8 @@ Noise levels are **proposed** defaults (assumptions; reference/models.md §4 giv
 see :class:`jadsumo.estimation.config.EstimationConfig`.
 
 This module owns the EKF (:class:`EKFEstimator`: forecast driver, period-mean accumulation,
-analysis), the registry :data:`ESTIMATORS` / :func:`make_estimator` and
-:func:`bench_estimator`. The settings are in :mod:`jadsumo.estimation.config`, the
+analysis) and :func:`bench_estimator`; the estimators by name are
+:mod:`jadsumo.estimation.registry`. The settings are in :mod:`jadsumo.estimation.config`, the
 :class:`~jadsumo.estimation.base.Estimator` protocol, the shared state handling and the open
 loop in :mod:`jadsumo.estimation.base`, the compiled forecast in
 :mod:`jadsumo.estimation.ekf_kernel`.
@@ -30,7 +30,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.linalg.blas import dtrsm
 from scipy.linalg.lapack import dpotrf
 
-from jadsumo.estimation.base import CTMEstimatorBase, Estimator, OpenLoopEstimator
+from jadsumo.estimation.base import CTMEstimatorBase
 from jadsumo.estimation.config import EstimationConfig
 from jadsumo.estimation.ctm import CTMGrid, ctm_step
 from jadsumo.estimation.ctm_jacobian import bands_from_sensitivities, flux_sensitivities
@@ -40,12 +40,7 @@ from jadsumo.numeric import FloatArray
 from jadsumo.scenario.schema import Scenario
 from jadsumo.units import VEH_H, VEH_KM
 
-__all__ = [
-    "ESTIMATORS",
-    "EKFEstimator",
-    "bench_estimator",
-    "make_estimator",
-]
+__all__ = ["EKFEstimator", "bench_estimator"]
 
 
 class EKFEstimator(CTMEstimatorBase):
@@ -238,30 +233,6 @@ class EKFEstimator(CTMEstimatorBase):
     def covariance(self) -> FloatArray:
         """P (a copy)."""
         return self._p.copy()
-
-
-ESTIMATORS: dict[str, type[EKFEstimator] | type[OpenLoopEstimator]] = {
-    "ekf": EKFEstimator,
-    "open-loop": OpenLoopEstimator,
-}
-
-
-def make_estimator(
-    method: str,
-    grid: CTMGrid,
-    theta0: ArrayLike,
-    layout: LoopLayout,
-    config: EstimationConfig,
-    rho0: ArrayLike | None = None,
-) -> Estimator:
-    """The estimator named ``method`` (a key of :data:`ESTIMATORS`)."""
-    try:
-        cls = ESTIMATORS[method]
-    except KeyError:
-        raise ValueError(
-            f"estimation.method: {method!r}, must be one of {sorted(ESTIMATORS)}"
-        ) from None
-    return cls(grid, theta0, layout, config, rho0)
 
 
 def bench_estimator(n_cells: int = 100, periods: int = 50) -> dict[str, Any]:

@@ -22,13 +22,16 @@ import pandas as pd
 from jadsumo.estimation.base import Estimator
 from jadsumo.estimation.config import EstimationConfig
 from jadsumo.estimation.ctm import CTMGrid
-from jadsumo.estimation.ekf import make_estimator
 from jadsumo.estimation.observation import LoopLayout
+from jadsumo.estimation.registry import make_estimator
 from jadsumo.numeric import FloatArray
 from jadsumo.scenario.schema import Scenario
 from jadsumo.units import pct_to_fraction, si_to_veh_km, veh_h_to_si
 
 PARAMETERS = ("v_fr_mps", "rho_cr_nor_veh_km", "rho_cr_sag_veh_km")
+COVARIANCE_METHODS = ("ekf", "enkf")
+"""Built-ins whose covariance must stay finite (the open loop's is NaN; a plug-in's all-NaN
+covariance means it has none)."""
 
 
 @dataclass
@@ -98,8 +101,9 @@ class PeriodicEstimation:
         finite: a run whose estimator broke down must not look like a normal one."""
         est = self.estimator
         checks = [("cell density", est.densities), ("v_fr, rho_cr_nor, rho_cr_sag", est.theta)]
-        if self.method == "ekf":
-            checks.append(("covariance", est.covariance))
+        p = np.asarray(est.covariance, dtype=float)
+        if self.method in COVARIANCE_METHODS or not np.isnan(p).all():
+            checks.append(("covariance", p))  # all NaN: an estimator without one
         for what, values in checks:
             bad = np.flatnonzero(~np.isfinite(np.asarray(values, dtype=float)))
             if bad.size:

@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from jadsumo.control.controller import JADController
+from jadsumo.control.registry import make_controller
 from jadsumo.estimation.periodic import PeriodicEstimation
 from jadsumo.experiments.replay_view import GuiView, write_gui_settings
 from jadsumo.rundir import read_table
@@ -84,10 +85,13 @@ def replay(
         extra += ["--gui-settings-file", str(settings)]
         command = sumo_command(short, files.net, files.routes, files.loops, gui=True, extra=extra)
         estimation = PeriodicEstimation(short)
-        jad = JADController(short, estimation) if short.jad.enabled else None
+        jad = make_controller(short, estimation) if short.jad.enabled else None
         # with a screenshot nobody watches: no pacing
         delay = 0.0 if screenshot is not None else 1000.0 * dt / speed
-        view = GuiView(short, t_from, delay, screenshot, step_s=dt, jad=jad)
+        view = GuiView(
+            short, t_from, delay, screenshot, step_s=dt,
+            jad=jad if isinstance(jad, JADController) else None,  # the label's t_ep and mode
+        )  # fmt: skip
         rec, stats, _ = simulate(
             short, files, command, progress=False, estimation=estimation, jad=jad, hooks=view
         )

@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from jadsumo.control.controller import JADController
+from jadsumo.control.registry import Controller
 from jadsumo.estimation.periodic import PeriodicEstimation
 from jadsumo.scenario.schema import Scenario
 from jadsumo.sim.sumo import SumoSession
@@ -151,7 +152,7 @@ class GuiView:
         sim: SumoSession,
         t_s: float,
         estimation: PeriodicEstimation | None,
-        jad: JADController | None,
+        jad: Controller | None,
     ) -> None:
         if estimation is not None:
             rho = estimation.estimator.densities * 1000.0
@@ -162,7 +163,8 @@ class GuiView:
             if not self.tracking and rho[densest] > JAM_SHARE * jam:  # follow the jam
                 self._centre = (densest + 0.5) * self.scenario.ctm.cell_m
                 self._gui(sim).setOffset(VIEW, self._centre, 0.0)
-        if jad is not None and jad.predictions and jad.predictions[-1].t_s == t_s:
+        # the shadow's POIs: the built-in controller's predictions (a plug-in has none to show)
+        if isinstance(jad, JADController) and jad.predictions and jad.predictions[-1].t_s == t_s:
             p = jad.predictions[-1]
             sim.api.poi.setPosition("shadow", p.shadow_pos_m, STRIP_Y[1] + 5.0)
             sim.api.poi.setPosition("end_point", self.scenario.jad.p_ep_m, STRIP_Y[1] + 5.0)

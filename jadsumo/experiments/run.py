@@ -15,7 +15,7 @@ from jadsumo import __version__
 from jadsumo.analysis.estimation_scores import estimation_products
 from jadsumo.analysis.outcome import jad_metrics
 from jadsumo.analysis.travel import insertion_delay, travel_metrics
-from jadsumo.control.controller import JADController
+from jadsumo.control.registry import Controller, make_controller
 from jadsumo.estimation.periodic import PeriodicEstimation
 from jadsumo.rundir import (
     OutputRefused,
@@ -108,7 +108,7 @@ def _execute(scenario: Scenario, tmp: Path, progress: bool) -> dict[str, Any]:
     command = sumo_command(scenario, files.net, files.routes, files.loops, extra=outputs.options())
     write_sumocfg(command, outputs.sumocfg, scenario.name)
     estimation = PeriodicEstimation(scenario)
-    jad = JADController(scenario, estimation) if scenario.jad.enabled else None
+    jad = make_controller(scenario, estimation) if scenario.jad.enabled else None
     rec, stats, timings = simulate(
         scenario, files, command, progress=progress, estimation=estimation, jad=jad
     )
@@ -145,7 +145,7 @@ def _execute(scenario: Scenario, tmp: Path, progress: bool) -> dict[str, Any]:
         "max_sync_error_m": stats.max_sync_error_m,
         "max_sync_error_mps": stats.max_sync_error_mps,
         **est_metrics,
-        **({} if jad is None else dispatch_metrics(jad, rec.abv_id)),
+        **({} if jad is None else dispatch_metrics(scenario, jad, rec.abv_id)),
         "jad_warnings": [] if jad is None else jad.warnings,
         "timings_s": timings.as_dict(),
         "wall_s": round(time.perf_counter() - wall0, 3),
@@ -154,13 +154,13 @@ def _execute(scenario: Scenario, tmp: Path, progress: bool) -> dict[str, Any]:
     return metrics
 
 
-def dispatch_metrics(jad: JADController, abv_id: str | None) -> dict[str, Any]:
+def dispatch_metrics(scenario: Scenario, jad: Controller, abv_id: str | None) -> dict[str, Any]:
     """How the AbV was dispatched: ``abv_vehicle`` (its id), ``abv_dispatch_s`` (fixed: its
     scheduled departure; trigger: when the trigger fired, None if it never did) and
     ``abv_dispatch_delay_s`` (trigger: the predicted delay to p_ep that fired it)."""
     return {
         "abv_vehicle": abv_id,
-        "abv_dispatch": jad.jad.dispatch,
+        "abv_dispatch": scenario.jad.dispatch,
         "abv_dispatch_s": jad.dispatched_s,
         "abv_dispatch_delay_s": jad.dispatch_delay_s,
     }

@@ -210,7 +210,7 @@ def summarise(out_dir: Path, p: Plan, results: list[Result] | None = None) -> pd
         row["seed"] = c.scenario.seed
         row.update(dict(c.values))
         row["jad"] = c.scenario.jad.enabled
-        row["da"] = c.scenario.estimation.method == "ekf"
+        row["da"] = c.scenario.estimation.method != "open-loop"  # any other estimator assimilates
         row["twin"] = p.twin_of.get(c.name)
         row["v_fr_ini_mps"] = c.scenario.ctm.v_fr_mps
         row["rho_cr_nor_ini_veh_km"] = c.scenario.ctm.rho_cr_nor_veh_km

@@ -32,13 +32,17 @@ class CTM:
 
 @dataclass(frozen=True)
 class Estimation:
-    """EKF settings (noise levels are proposed defaults, see reference/models.md §4).
+    """The estimator and its settings (noise levels are proposed defaults, see models.md §4).
 
     In SI units for the estimator, and what the defaults rest on:
     :class:`jadsumo.estimation.config.EstimationConfig`.
     """
 
-    method: Literal["ekf", "open-loop"] = "ekf"  # EKF-CTM (with DA) or the CTM alone (no DA)
+    # the estimator: "ekf" (EKF-CTM, with DA), "enkf" (ensemble Kalman filter, with DA),
+    # "open-loop" (the CTM alone, no DA), an entry point of jadsumo.estimators or
+    # "package.module:Class" (docs: plug-ins)
+    method: str = "ekf"  # the estimator, by name
+    ensemble_size: int = 50  # members of the EnKF's ensemble (method = "enkf"; seeded by seed)
     flow_sd_veh_h: float = 150.0  # flow observation noise sd (R)
     occupancy_sd_pct: float = 1.0  # occupancy observation noise sd at low occupancy (R)
     density_process_sd_veh_km: float = 2.0  # density process noise sd per CTM step (Q)
@@ -68,6 +72,9 @@ class JAD:
     """
 
     enabled: bool = False  # the controller drives the AbV
+    # "jad": the paper's JAD controller (jadsumo.control.controller), an entry point of
+    # jadsumo.controllers or "package.module:Class" (docs: plug-ins)
+    controller: str = "jad"  # the controller, by name
     abv: bool = False  # there is an absorbing vehicle (see dispatch)
     # "fixed": an extra vehicle "abv" departing at abv_depart_s; "trigger": the first vehicle
     # of the stream to enter after the estimate shows a jam that delays it by trigger_delay_s

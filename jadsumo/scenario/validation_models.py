@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from typing import TYPE_CHECKING
 
+from jadsumo.scenario.plugins import CONTROLLERS_GROUP, ESTIMATORS_GROUP, check_plugin
 from jadsumo.scenario.rules import (
     fail,
     is_multiple,
@@ -21,7 +22,10 @@ from jadsumo.scenario.rules import (
 if TYPE_CHECKING:
     from jadsumo.scenario.schema import Scenario
 
-__all__ = ["validate_ctm", "validate_estimation", "validate_jad", "validate_output"]
+__all__ = ["MAX_ENSEMBLE", "validate_ctm", "validate_estimation", "validate_jad", "validate_output"]
+
+MAX_ENSEMBLE = 10_000
+"""The largest ``estimation.ensemble_size`` (each member is a copy of the state)."""
 
 
 def validate_ctm(s: Scenario) -> None:
@@ -48,10 +52,14 @@ def validate_ctm(s: Scenario) -> None:
 
 
 def validate_estimation(s: Scenario) -> None:
-    """``[estimation]``: the parameter bounds (the free-flow speed's keeping the CFL
-    condition ``v_fr·ctm.step_s <= ctm.cell_m``), the CTM's initial FD values inside them,
-    and positive noise levels."""
+    """``[estimation]``: the estimator's name (:func:`jadsumo.scenario.plugins.check_plugin`),
+    the ensemble size, the parameter bounds (the free-flow speed's keeping the CFL condition
+    ``v_fr·ctm.step_s <= ctm.cell_m``), the CTM's initial FD values inside them, and positive
+    noise levels."""
     c, e = s.ctm, s.estimation
+    check_plugin("estimation.method", e.method, ESTIMATORS_GROUP)
+    if not 2 <= e.ensemble_size <= MAX_ENSEMBLE:
+        fail("estimation.ensemble_size", e.ensemble_size, f"must be in [2, {MAX_ENSEMBLE}]")
     v_hi = c.cell_m / c.step_s
     if e.v_fr_max_mps > v_hi + 1e-9:
         fail(
@@ -107,6 +115,7 @@ def validate_jad(s: Scenario) -> None:
     """``[jad]``: the AbV's departure inside the run, the jam section before the end point on
     the road, the slow-in limits, a control step on the truth step, an AbV to control."""
     j = s.jad
+    check_plugin("jad.controller", j.controller, CONTROLLERS_GROUP)
     if not 0.0 <= j.abv_depart_s < (s.duration_s if j.extra_vehicle else math.inf):
         fail("jad.abv_depart_s", j.abv_depart_s, f"must be in [0, duration_s = {s.duration_s:g})")
     if not 0.0 <= j.p_jst_m < j.p_jen_m:

@@ -33,7 +33,7 @@ import numpy as np
 from numpy.typing import NDArray
 from tqdm import tqdm
 
-from jadsumo.control.controller import JADController
+from jadsumo.control.registry import Controller
 from jadsumo.estimation.periodic import PeriodicEstimation
 from jadsumo.numeric import FloatArray
 from jadsumo.scenario.schema import Scenario
@@ -59,7 +59,7 @@ def simulate(
     record: bool = True,
     sumo_drives: bool = False,
     estimation: PeriodicEstimation | None = None,
-    jad: JADController | None = None,
+    jad: Controller | None = None,
     hooks: SimHooks | None = None,
 ) -> tuple[Recorder, RunStats, Timings]:
     """Run the co-simulation of ``scenario`` and return what it recorded.
@@ -122,7 +122,7 @@ class CoSimulation:
         record: bool,
         sumo_drives: bool,
         estimation: PeriodicEstimation | None,
-        jad: JADController | None,
+        jad: Controller | None,
         hooks: SimHooks | None,
     ) -> None:
         self.scenario, self.sim, self.sumo_drives = scenario, sim, sumo_drives

@@ -8,7 +8,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING, Protocol
 
 if TYPE_CHECKING:
-    from jadsumo.control.controller import JADController
+    from jadsumo.control.registry import Controller
     from jadsumo.estimation.periodic import PeriodicEstimation
     from jadsumo.sim.sumo import SumoSession
 
@@ -26,6 +26,6 @@ class SimHooks(Protocol):
         sim: SumoSession,
         t_s: float,
         estimation: PeriodicEstimation | None,
-        jad: JADController | None,
+        jad: Controller | None,
     ) -> None: ...
     def on_end(self, sim: SumoSession, t_s: float) -> None: ...

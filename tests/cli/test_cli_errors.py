@@ -115,7 +115,10 @@ BAD = [
     (["plot", "broken"], "broken/scenario.toml: malformed TOML"),
     (["estimate", "nowhere"], "RUN_DIR 'nowhere': not a directory"),
     (["estimate", "empty"], "RUN_DIR 'empty': missing scenario.toml"),
-    (["estimate", "fake", "--method", "ukf"], "argument --method: invalid choice: 'ukf'"),
+    (
+        ["estimate", "fake", "--method", "ukf"],
+        "estimation.method = 'ukf': must be one of 'ekf', 'enkf', 'open-loop'",
+    ),
     (
         ["estimate", "fake", "--set", "estimation.flow_sd_veh_h=-5"],
         "estimation.flow_sd_veh_h = -5.0: must be in (0, 3600]",
@@ -149,7 +152,7 @@ BAD = [
     ),
     (
         ["sweep", "grid_typo.toml"],
-        "case 'enable-true': jad.enable: unknown field; allowed in [jad]: enabled, abv, dispatch, abv_depart_s, trigger_delay_s, p_jst_m, p_jen_m, p_ep_m, a_si_min_mps2, a_si_max_mps2, v_si_min_mps, control_step_s, horizon_s, shadow, twin; did you mean 'jad.enabled'?",
+        "case 'enable-true': jad.enable: unknown field; allowed in [jad]: enabled, controller, abv, dispatch, abv_depart_s, trigger_delay_s, p_jst_m, p_jen_m, p_ep_m, a_si_min_mps2, a_si_max_mps2, v_si_min_mps, control_step_s, horizon_s, shadow, twin; did you mean 'jad.enabled'?",
     ),
     (["sweep", "grid_empty_list.toml"], "grid.seed = []: must be a non-empty list of values"),
     (["sweep", "grid_bad_value.toml"], "case 'v_des_mps-500.0': driver.v_des_mps = 500.0"),

@@ -18,7 +18,7 @@ from jadsumo.estimation.ctm_jacobian import (
     ctm_jacobian,
     flux_sensitivities,
 )
-from jadsumo.estimation.ekf import ESTIMATORS, EKFEstimator, bench_estimator, make_estimator
+from jadsumo.estimation.ekf import EKFEstimator, bench_estimator
 from jadsumo.estimation.observation import (
     LoopLayout,
     observe,
@@ -26,6 +26,7 @@ from jadsumo.estimation.observation import (
     observe_period_mean,
     observe_period_mean_jacobian,
 )
+from jadsumo.estimation.registry import BUILTIN_ESTIMATORS, make_estimator
 from jadsumo.scenario.errors import ScenarioError
 from jadsumo.scenario.schema import Scenario
 from jadsumo.units import VEH_H, VEH_KM
@@ -575,7 +576,7 @@ def test_estimator_guards() -> None:
         Scenario().replace({"ctm.v_fr_mps": 35.0})
     with pytest.raises(ValueError, match=r"estimation\.method"):
         make_estimator("ukf", GRID, TRUE, LAYOUT, cfg)
-    assert set(ESTIMATORS) == {"ekf", "open-loop"}
+    assert set(BUILTIN_ESTIMATORS) == {"ekf", "enkf", "open-loop"}
     assert isinstance(make_estimator("ekf", GRID, TRUE, LAYOUT, cfg), EKFEstimator)
     assert isinstance(make_estimator("open-loop", GRID, TRUE, LAYOUT, cfg), OpenLoopEstimator)
 

@@ -169,7 +169,8 @@ BAD: list[tuple[list[str], str]] = [
     (["ctm.rho_cr_sag_veh_km=5"], "ctm.rho_cr_sag_veh_km = 5.0"),
     (
         ["estimation.method='ukf'"],
-        "estimation.method: 'ukf' is not allowed; choose one of 'ekf', 'open-loop'",
+        "estimation.method = 'ukf': must be one of 'ekf', 'enkf', 'open-loop', an entry point "
+        "of the group 'jadsumo.estimators' or 'package.module:Class'",
     ),
     (["estimation.flow_sd_veh_h=0"], "estimation.flow_sd_veh_h = 0.0: must be in (0, 3600]"),
     (["jad.p_ep_m=8800"], "jad.p_ep_m = 8800.0: must be in (jad.p_jen_m = 8900"),
