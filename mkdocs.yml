@@ -23,6 +23,7 @@ nav:
       - Scenario reference: scenario-reference.md
   - The run directory: run-directory.md
   - The models: models.md
+  - Plug-ins: plugins.md
   - Experiments: experiments.md
   - Python API: api.md
   - Command line: cli.md

@@ -284,10 +284,24 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_estimators(args: argparse.Namespace) -> int:
+    from jadsumo.experiments.estimators import compare_estimators
+    from jadsumo.experiments.seeds import parse_seeds
+
+    seeds = parse_seeds(args.seeds, 100)
+    methods, initial = args.methods.split(","), args.initial.split(",")
+    compare_estimators(
+        seeds, args.out, base=args.base, methods=methods, initial=initial, overrides=args.overrides
+    )
+    print((args.out / "estimators.md").read_text("utf-8"))
+    return EXIT_OK
+
+
 COMMANDS = {
     "run": cmd_run,
     "plot": cmd_plot,
     "estimate": cmd_estimate,
+    "estimators": cmd_estimators,
     "replay": cmd_replay,
     "paper": cmd_paper,
     "sweep": cmd_sweep,

@@ -42,6 +42,13 @@ EXAMPLES: dict[str, list[tuple[str, str]]] = {
         ("jadsumo net", "regenerate sumo_net/ from the default scenario"),
         ("jadsumo net --scenario my.toml --out /tmp/net", "the network of another road"),
     ],
+    "estimators": [
+        ("jadsumo estimators --seeds 101-103 --out runs/estimators", "EKF, EnKF, open loop"),
+        (
+            "jadsumo estimators --methods ekf,enkf --initial ue --set estimation.ensemble_size=100",
+            "larger ensembles, from the UE parameters",
+        ),
+    ],
     "bench": [
         ("jadsumo bench --steps 0.1 --duration 600 --repeat 1 --sweep 0", "a quick look"),
         ("jadsumo bench --json > bench.json", "the full report as JSON"),

@@ -83,6 +83,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_run(sub)
     _add_plot(sub)
     _add_estimate(sub)
+    _add_estimators(sub)
     _add_paper(sub)
     _add_sweep(sub)
     _add_replay(sub)
@@ -149,6 +150,34 @@ def _add_estimate(sub: argparse._SubParsersAction[_Parser]) -> None:
         "(never a folder jadsumo did not write)",
     )
     _add_scenario_args(p, positional=False)
+
+
+def _add_estimators(sub: argparse._SubParsersAction[_Parser]) -> None:
+    """The estimators sub-command: EKF, EnKF and open loop on the same loop data over seeds."""
+    p = _command(sub, "estimators", "compare estimators on the same truth runs, over seeds")
+    p.add_argument(
+        "--seeds",
+        metavar="LIST",
+        default="101-103",
+        help="the truth's seeds: a comma list, a range a-b or both (default: %(default)s)",
+    )
+    p.add_argument(
+        "--out", type=Path, default=Path("runs/estimators"), help="(default: %(default)s)"
+    )
+    p.add_argument(
+        "--base", default="ci-breakdown", help="the truth's scenario (default: %(default)s)"
+    )
+    p.add_argument(
+        "--methods",
+        default="ekf,enkf,open-loop",
+        help="estimation.method names, comma-separated (default: %(default)s)",
+    )
+    p.add_argument(
+        "--initial",
+        default="proper,ue,oe",
+        help="initial parameter sets: proper (the scenario's), ue, oe (default: %(default)s)",
+    )
+    _add_scenario_args(p, positional=False)  # estimation.*, ctm.* for every estimate
 
 
 def _add_paper(sub: argparse._SubParsersAction[_Parser]) -> None:

@@ -93,7 +93,7 @@ def check_plugin(path: str, name: str, group: str) -> None:
     names = available(group)
     raise ScenarioError(
         f"{path} = {name!r}: must be one of {', '.join(map(repr, names))}, an entry point of "
-        f"the group {group!r} or 'package.module:Class'{did_you_mean(name, names)}"
+        f"the group {group!r} or 'package.module:Class'{did_you_mean(name.lower(), names)}"
     )
 
 

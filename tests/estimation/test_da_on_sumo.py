@@ -82,3 +82,16 @@ def test_ekf_parameters_and_covariance(case: str, scores: dict[tuple[str, str], 
     # the open loop keeps its initial parameters
     ol = scores[case, "open-loop"]
     assert ol["covariance_min_eigenvalue"] is None
+
+
+@pytest.mark.slow
+def test_enkf_beats_the_open_loop(run: Path, scores: dict[tuple[str, str], Any]) -> None:
+    """The EnKF (50 members, seed 1) on the same loop data from the proper parameters: a lower
+    density RMSE than the open loop's, a finite covariance, v_fr near the loops'. Without
+    localisation its gain is smaller than the EKF's (docs/experiments.md has the comparison
+    over seeds and initial sets)."""
+    m = estimate_run(run, "enkf", [], run.parent / "proper" / "enkf")[1]
+    ol = scores["proper", "open-loop"]
+    assert m["density_rmse_veh_km"] < ol["density_rmse_veh_km"], (m, ol)
+    assert m["covariance_min_eigenvalue"] is not None
+    assert abs(m["v_fr_final_mps"] - m["fd_true"]["v_fr_mps"]) < 1.5

@@ -1,0 +1,177 @@
+"""``jadsumo estimators``: the estimators compared on the same recorded loop data, over seeds.
+
+For each seed the truth runs once (the base scenario at that seed without JAD, a run directory
+``truth-s<seed>`` that is kept and reused when it is there with the same scenario); then every
+estimator (``ekf``, ``enkf``, ``open-loop`` or any ``estimation.method``) from every initial
+parameter set (:data:`INITIAL`: the scenario's own, the paper's under- and overestimation)
+re-estimates its ``detectors.parquet`` through the same path as ``jadsumo estimate``
+(:class:`~jadsumo.estimation.periodic.PeriodicEstimation`, one period at a time). Scores per
+(seed, initial, method):
+
+* ``density_rmse_veh_km`` and ``density_rmse_congested_veh_km``: against the Edie densities of
+  the truth's trajectories (:func:`jadsumo.analysis.estimation_scores.estimation_products`);
+* ``v_fr_error_mps``, ``rho_cr_nor_error_veh_km``, ``rho_cr_sag_error_veh_km``: the final θ
+  minus the fundamental diagram the loops show (``fd_true``, the runs' reference; ρ_cr,sag is
+  NaN when the sag never broke down);
+* ``prediction_rmse_veh_km``: from every analysis, the CTM run ahead :data:`PREDICTION_S` with
+  the estimate and a persistent inflow (the controller's prediction,
+  :func:`~jadsumo.control.forecast.predict_states`) against the true densities then;
+* ``cost_ms_per_period``: the wall time of one period's forecasts and analysis (the
+  prediction not included), single-threaded BLAS as the command line sets it.
+
+The summary has the mean and the 95 % Student-t interval over seeds of each score
+(:func:`~jadsumo.analysis.replication.mean_interval`), per initial set and method.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any, cast
+
+import numpy as np
+import pandas as pd
+
+from jadsumo.analysis.estimation_scores import cell_densities, estimation_products
+from jadsumo.analysis.replication import format_interval, mean_interval
+from jadsumo.control.forecast import predict_states
+from jadsumo.estimation.periodic import PeriodicEstimation
+from jadsumo.experiments.run import estimate_scenario, kept_result, run_scenario
+from jadsumo.rundir import read_table, write_parquet
+from jadsumo.scenario.errors import ScenarioError
+from jadsumo.scenario.loading import load_scenario
+from jadsumo.units import si_to_veh_km
+
+__all__ = ["INITIAL", "METHODS", "PREDICTION_S", "SCORES", "compare_estimators", "summary"]
+
+METHODS = ("ekf", "enkf", "open-loop")
+INITIAL: dict[str, list[str]] = {
+    "proper": [],
+    "ue": ["ctm.v_fr_mps=30.0", "ctm.rho_cr_nor_veh_km=23.0", "ctm.rho_cr_sag_veh_km=18.0"],
+    "oe": ["ctm.v_fr_mps=24.0", "ctm.rho_cr_nor_veh_km=26.0", "ctm.rho_cr_sag_veh_km=15.0"],
+}
+"""The initial parameter sets: the scenario's, and the paper's UE and OE cases."""
+PREDICTION_S = 600.0
+"""How far ahead the prediction error is taken [s]."""
+SCORES = {
+    "density_rmse_veh_km": "density RMSE [veh/km]",
+    "density_rmse_congested_veh_km": "congested RMSE [veh/km]",
+    "v_fr_error_mps": "v_fr error [m/s]",
+    "rho_cr_nor_error_veh_km": "ρ_cr,nor error [veh/km]",
+    "rho_cr_sag_error_veh_km": "ρ_cr,sag error [veh/km]",
+    "prediction_rmse_veh_km": f"{PREDICTION_S / 60:g}-min prediction RMSE [veh/km]",
+    "cost_ms_per_period": "cost [ms/period]",
+}
+"""The scores of a row and their column titles in the summary."""
+
+
+def truth_run(base: str, seed: int, out: Path) -> Path:
+    """The truth of ``base`` at ``seed`` without JAD in ``out/truth-s<seed>`` (kept if there)."""
+    scenario = load_scenario(base, [f"seed={seed}", "jad.enabled=false", "jad.abv=false"])
+    run_dir = out / f"truth-s{seed}"
+    if kept_result(run_dir, "run", scenario) is None:
+        run_scenario(scenario, run_dir, progress=False, force=True)
+    return run_dir
+
+
+def _score(run_dir: Path, method: str, initial: str, overrides: Sequence[str]) -> dict[str, Any]:
+    """One estimator from one initial set on a truth run's loop data (see the module doc)."""
+    scenario = estimate_scenario(run_dir, method, [*overrides, *INITIAL[initial]])
+    traj = read_table(run_dir / "trajectories.parquet")
+    det = read_table(run_dir / "detectors.parquet").sort_values(["t_s", "pos_m"])
+    est = PeriodicEstimation(scenario)
+    steps = round(PREDICTION_S / scenario.ctm.step_s)
+    wall, ahead = 0.0, []
+    for t_key, g in det.groupby("t_s", sort=True):
+        t = float(cast(float, t_key))
+        t0 = time.perf_counter()
+        est.period(t, g["flow_veh_h"].to_numpy(), g["occupancy_pct"].to_numpy())
+        wall += time.perf_counter() - t0
+        e = est.estimator
+        rho = predict_states(e.densities, e.theta, est.grid, est.last_inflow_vps, steps)[-1]
+        ahead.append((t + PREDICTION_S, rho))
+    _, _, metrics = estimation_products(est, traj, det)
+    fd = metrics["fd_true"]
+    assert isinstance(fd, dict)
+    row: dict[str, Any] = {
+        "initial": initial,
+        "method": method,
+        "density_rmse_veh_km": metrics["density_rmse_veh_km"],
+        "density_rmse_congested_veh_km": metrics["density_rmse_congested_veh_km"],
+    }
+    for name, final in (("v_fr", "v_fr_final_mps"), ("rho_cr_nor", "rho_cr_nor_final_veh_km"),
+                        ("rho_cr_sag", "rho_cr_sag_final_veh_km")):  # fmt: skip
+        unit = "mps" if name == "v_fr" else "veh_km"
+        ref, got = fd[final.replace("_final", "")], metrics[final]
+        row[f"{name}_error_{unit}"] = np.nan if ref is None or got is None else got - ref
+    ahead = [(t, r) for t, r in ahead if t <= scenario.duration_s + 1e-9]
+    if ahead:
+        times = np.array([t for t, _ in ahead])
+        true = cell_densities(traj, times, est.grid.cell_m, est.grid.n_cells, scenario.ctm.step_s)
+        err = si_to_veh_km(np.array([r for _, r in ahead]) - true)
+        row["prediction_rmse_veh_km"] = float(np.sqrt(np.mean(err**2)))
+    row["cost_ms_per_period"] = 1e3 * wall / max(len(est.records), 1)
+    return row
+
+
+def compare_estimators(
+    seeds: Sequence[int],
+    out: Path,
+    *,
+    base: str = "ci-breakdown",
+    methods: Sequence[str] = METHODS,
+    initial: Sequence[str] = tuple(INITIAL),
+    overrides: Sequence[str] = (),
+    log: Any = print,
+) -> pd.DataFrame:
+    """Every method from every initial set on each seed's truth; writes ``out/estimators.csv``,
+    ``out/estimators.parquet`` and ``out/estimators.md`` (:func:`summary`) and returns the
+    per-seed table (one row per seed, initial set and method). ``overrides`` (``estimation.*``,
+    ``ctm.*`` fields) apply to every estimate, before the initial set's."""
+    for init in initial:
+        if init not in INITIAL:
+            raise ScenarioError(f"--initial {init!r}: must be one of {', '.join(INITIAL)}")
+    for method in methods:  # a bad name fails here, before any truth runs
+        load_scenario(base, [*overrides, f"estimation.method='{method}'"])
+    out.mkdir(parents=True, exist_ok=True)
+    rows = []
+    for seed in seeds:
+        t0 = time.perf_counter()
+        run_dir = truth_run(base, seed, out)
+        log(f"seed {seed}: truth in {run_dir} ({time.perf_counter() - t0:.0f} s)")
+        for init in initial:
+            for method in methods:
+                row = {"seed": seed, **_score(run_dir, method, init, overrides)}
+                rows.append(row)
+                log(
+                    f"seed {seed} {init:6s} {method:9s} RMSE {row['density_rmse_veh_km']:.2f} "
+                    f"veh/km, {row['cost_ms_per_period']:.1f} ms/period"
+                )
+    table = pd.DataFrame(rows)
+    table.to_csv(out / "estimators.csv", index=False)
+    write_parquet(table, out / "estimators.parquet")
+    (out / "estimators.md").write_text(summary(table, base), "utf-8")
+    return table
+
+
+def summary(table: pd.DataFrame, base: str = "ci-breakdown") -> str:
+    """The markdown table: per initial set and method, each score's mean and 95 % interval
+    over the seeds."""
+    seeds = sorted(set(table["seed"]))
+    head = ["initial", "method", *SCORES.values()]
+    lines = [
+        f"{base}, seeds {', '.join(map(str, seeds))}: mean [95 % interval] over seeds (n = "
+        f"seeds with a value).",
+        "",
+        "| " + " | ".join(head) + " |",
+        "|" + "---|" * len(head),
+    ]
+    for (init, method), g in table.groupby(["initial", "method"], sort=False):
+        cells = []
+        for col in SCORES:
+            values = g[col].tolist() if col in g else []
+            digits = 1 if col == "cost_ms_per_period" else 2
+            cells.append(format_interval(mean_interval(values), digits=digits).lstrip("+"))
+        lines.append(f"| {init} | {method} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
