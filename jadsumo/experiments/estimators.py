@@ -161,8 +161,8 @@ def summary(table: pd.DataFrame, base: str = "ci-breakdown") -> str:
     seeds = sorted(set(table["seed"]))
     head = ["initial", "method", *SCORES.values()]
     lines = [
-        f"{base}, seeds {', '.join(map(str, seeds))}: mean [95 % interval] over seeds (n = "
-        f"seeds with a value).",
+        f"{base}, seeds {', '.join(map(str, seeds))}: mean [95 % interval] over the seeds "
+        "(n: the seeds with a value, where not all).",
         "",
         "| " + " | ".join(head) + " |",
         "|" + "---|" * len(head),
@@ -170,8 +170,12 @@ def summary(table: pd.DataFrame, base: str = "ci-breakdown") -> str:
     for (init, method), g in table.groupby(["initial", "method"], sort=False):
         cells = []
         for col in SCORES:
-            values = g[col].tolist() if col in g else []
-            digits = 1 if col == "cost_ms_per_period" else 2
-            cells.append(format_interval(mean_interval(values), digits=digits).lstrip("+"))
+            iv = mean_interval(g[col].tolist() if col in g else [])
+            d = 1 if col == "cost_ms_per_period" else 2
+            if not iv.has_interval:
+                cells.append(format_interval(iv, digits=d).lstrip("+"))
+                continue
+            n = "" if iv.n == len(seeds) else f" (n = {iv.n})"
+            cells.append(f"{iv.mean:.{d}f} [{iv.low:.{d}f}, {iv.high:.{d}f}]{n}")
         lines.append(f"| {init} | {method} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"

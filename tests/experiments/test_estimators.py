@@ -19,11 +19,11 @@ def test_the_summary_has_mean_and_interval_per_initial_set_and_method() -> None:
         for m, v in (("ekf", 1.0), ("open-loop", 5.0))
     ]
     text = summary(pd.DataFrame(rows), "ci-breakdown")
-    assert text.startswith("ci-breakdown, seeds 1, 2, 3: mean [95 % interval]")
+    assert text.startswith("ci-breakdown, seeds 1, 2, 3: mean [95 % interval] over the seeds")
     lines = [line for line in text.splitlines() if line.startswith("| ue")]
     assert [line.split(" | ")[1] for line in lines] == ["ekf", "open-loop"]
     # 2, 3, 4: mean 3, t(0.975, 2)·1/√3 = 2.48
-    assert "| 3.00 [+0.52, +5.48] (n = 3) |" in lines[0]
+    assert "| 3.00 [0.52, 5.48] |" in lines[0]
 
 
 def test_a_bad_method_or_initial_set_fails_before_any_run(tmp_path: Path) -> None:
