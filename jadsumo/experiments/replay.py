@@ -20,12 +20,16 @@ from pathlib import Path
 from typing import Any
 
 from jadsumo.control.controller import JADController
+from jadsumo.control.oracle import TwinOracle
+from jadsumo.control.registry import make_controller
 from jadsumo.estimation.periodic import PeriodicEstimation
 from jadsumo.experiments.replay_view import GuiView, write_gui_settings
+from jadsumo.experiments.run import twin_oracle
 from jadsumo.rundir import read_table
 from jadsumo.scenario.errors import ScenarioError
 from jadsumo.scenario.loading import load_scenario
 from jadsumo.scenario.rules import is_multiple
+from jadsumo.scenario.schema import Scenario
 from jadsumo.sim.clock import simulate
 from jadsumo.sim.network import build_network
 from jadsumo.sim.sumo import sumo_command
@@ -84,10 +88,17 @@ def replay(
         extra += ["--gui-settings-file", str(settings)]
         command = sumo_command(short, files.net, files.routes, files.loops, gui=True, extra=extra)
         estimation = PeriodicEstimation(short)
-        jad = JADController(short, estimation) if short.jad.enabled else None
+        jad = (
+            make_controller(short, estimation, _oracle(short, run_dir))
+            if short.jad.enabled
+            else None
+        )
         # with a screenshot nobody watches: no pacing
         delay = 0.0 if screenshot is not None else 1000.0 * dt / speed
-        view = GuiView(short, t_from, delay, screenshot, step_s=dt, jad=jad)
+        view = GuiView(
+            short, t_from, delay, screenshot, step_s=dt,
+            jad=jad if isinstance(jad, JADController) else None,  # the label's t_ep and mode
+        )  # fmt: skip
         rec, stats, _ = simulate(
             short, files, command, progress=False, estimation=estimation, jad=jad, hooks=view
         )
@@ -108,3 +119,15 @@ def replay(
         "predictions_shown": len(view.log),
         "label": view.label,
     }
+
+
+def _oracle(scenario: Scenario, run_dir: Path) -> TwinOracle | None:
+    """The oracle of ``jad.prediction = "oracle"``, from the run's own twin (else None)."""
+    if scenario.jad.prediction != "oracle":
+        return None
+    if not (run_dir / "twin" / "trajectories.parquet").is_file():
+        raise ReplayError(
+            f"RUN_DIR {str(run_dir)!r}: jad.prediction = 'oracle' needs the run's twin "
+            "(RUN_DIR/twin), which it predicts from"
+        )
+    return twin_oracle(scenario, run_dir / "twin")

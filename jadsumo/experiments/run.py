@@ -15,8 +15,8 @@ from jadsumo import __version__
 from jadsumo.analysis.estimation_scores import estimation_products
 from jadsumo.analysis.outcome import jad_metrics
 from jadsumo.analysis.travel import insertion_delay, travel_metrics
-from jadsumo.control.controller import JADController
 from jadsumo.control.oracle import TwinOracle
+from jadsumo.control.registry import Controller, make_controller
 from jadsumo.estimation.periodic import PeriodicEstimation
 from jadsumo.rundir import (
     OutputRefused,
@@ -122,7 +122,7 @@ def _execute(
     command = sumo_command(scenario, files.net, files.routes, files.loops, extra=outputs.options())
     write_sumocfg(command, outputs.sumocfg, scenario.name)
     estimation = PeriodicEstimation(scenario)
-    jad = JADController(scenario, estimation, oracle) if scenario.jad.enabled else None
+    jad = make_controller(scenario, estimation, oracle) if scenario.jad.enabled else None
     rec, stats, timings = simulate(
         scenario, files, command, progress=progress, estimation=estimation, jad=jad
     )
@@ -159,7 +159,7 @@ def _execute(
         "max_sync_error_m": stats.max_sync_error_m,
         "max_sync_error_mps": stats.max_sync_error_mps,
         **est_metrics,
-        **({} if jad is None else dispatch_metrics(jad)),
+        **({} if jad is None else dispatch_metrics(scenario, jad)),
         "jad_warnings": [] if jad is None else jad.warnings,
         "timings_s": timings.as_dict(),
         "wall_s": round(time.perf_counter() - wall0, 3),
@@ -168,20 +168,25 @@ def _execute(
     return metrics
 
 
-def dispatch_metrics(jad: JADController) -> dict[str, Any]:
-    """How the AbVs were dispatched: ``abv_vehicle`` (the first AbV's id), ``abv_dispatch_s``
-    (fixed: its scheduled departure; trigger: when the trigger fired, None if it never did),
-    ``abv_dispatch_delay_s`` (trigger: the predicted delay to p_ep that fired it); and for
-    every AbV (one in single mode) ``n_abvs``, ``abv_vehicles``, ``abv_dispatches_s``."""
-    first = jad.plans[0] if jad.plans else None
+def dispatch_metrics(scenario: Scenario, jad: Controller) -> dict[str, Any]:
+    """How the AbVs were dispatched (from the controller's ``dispatch_table``):
+    ``abv_vehicle`` (the first AbV's id), ``abv_dispatch_s`` (fixed: its scheduled departure;
+    trigger: when the trigger fired, None if it never did), ``abv_dispatch_delay_s`` (trigger:
+    the predicted delay to p_ep that fired it); and for every AbV that entered (one in single
+    mode) ``n_abvs``, ``abv_vehicles``, ``abv_dispatches_s``."""
+    table = jad.dispatch_table()
+    first = table.iloc[0] if len(table) else None
+    entered = table[table["vehicle"].notna()]
     return {
-        "abv_vehicle": None if first is None else first.vehicle,
-        "abv_dispatch": jad.jad.dispatch,
-        "abv_dispatch_s": jad.dispatched_s,
-        "abv_dispatch_delay_s": jad.dispatch_delay_s,
-        "n_abvs": sum(p.vehicle is not None for p in jad.plans),
-        "abv_vehicles": [p.vehicle for p in jad.plans if p.vehicle is not None],
-        "abv_dispatches_s": [p.dispatched_s for p in jad.plans if p.vehicle is not None],
+        "abv_vehicle": None if first is None or pd.isna(first["vehicle"]) else first["vehicle"],
+        "abv_dispatch": scenario.jad.dispatch,
+        "abv_dispatch_s": None if first is None else float(first["dispatch_s"]),
+        "abv_dispatch_delay_s": None
+        if first is None or pd.isna(first["dispatch_delay_s"])
+        else float(first["dispatch_delay_s"]),
+        "n_abvs": len(entered),
+        "abv_vehicles": [str(v) for v in entered["vehicle"]],
+        "abv_dispatches_s": [float(t) for t in entered["dispatch_s"]],
     }
 
 

@@ -72,7 +72,7 @@ BAD: list[tuple[list[str], str]] = [
     (["driver.T=1.0"], "v_des_after_mps; did you mean 'driver.T_s'?"),
     (["T_s=1.0"], "jad, output; did you mean 'driver.T_s'?"),
     (["duration=60.0"], "jad, output; did you mean 'duration_s'?"),
-    (["jad.enable=true"], "control_step_s, horizon_s, shadow, twin; did you mean 'jad.enabled'?"),
+    (["jad.enable=true"], "release_m, prediction; did you mean 'jad.enabled'?"),
     (["ctm.vfr_mps=27.0"], "rho_cr_sag_veh_km; did you mean 'ctm.v_fr_mps'?"),
     (["seed=1.5"], "seed: expected an integer"),
     (["seed=true"], "seed: expected an integer"),
@@ -169,7 +169,8 @@ BAD: list[tuple[list[str], str]] = [
     (["ctm.rho_cr_sag_veh_km=5"], "ctm.rho_cr_sag_veh_km = 5.0"),
     (
         ["estimation.method='ukf'"],
-        "estimation.method: 'ukf' is not allowed; choose one of 'ekf', 'open-loop'",
+        "estimation.method = 'ukf': must be one of 'ekf', 'enkf', 'open-loop', an entry point "
+        "of the group 'jadsumo.estimators' or 'package.module:Class'",
     ),
     (["estimation.flow_sd_veh_h=0"], "estimation.flow_sd_veh_h = 0.0: must be in (0, 3600]"),
     (["jad.p_ep_m=8800"], "jad.p_ep_m = 8800.0: must be in (jad.p_jen_m = 8900"),
