@@ -103,6 +103,8 @@ def _bad_values(tp: Any, default: Any) -> list[Any]:
         return [-1, 2**31]
     if tp is str:
         return ["", "a b", "x" * 200]
+    if get_origin(tp) is tuple and get_args(tp)[0] is str:
+        return [["e1"], ["e1", "e1"], []]
     if get_origin(tp) is tuple:
         seq = list(default) or [0.0]
         out = [[*seq[:-1], v] for v in (-1e9, 1e9)] + [[v, *seq[1:]] for v in (-1e9, 1e9)]
@@ -146,7 +148,7 @@ def _default(value: Any) -> str:
     if isinstance(value, bool):
         return f"`{str(value).lower()}`"
     if isinstance(value, tuple):
-        return "`[" + ", ".join(f"{v:g}" for v in value) + "]`"
+        return "`[" + ", ".join(f'"{v}"' if isinstance(v, str) else f"{v:g}" for v in value) + "]`"
     if isinstance(value, str):
         return f'`"{value}"`'
     return f"`{value:g}`" if isinstance(value, float) else f"`{value}`"
@@ -156,7 +158,7 @@ def _type(tp: Any) -> str:
     if get_origin(tp) is Literal:
         return "string"
     if get_origin(tp) is tuple:
-        return "list of numbers"
+        return "list of strings" if get_args(tp)[0] is str else "list of numbers"
     return {float: "number", int: "integer", str: "string", bool: "boolean"}[tp]
 
 

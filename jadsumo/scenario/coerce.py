@@ -32,7 +32,8 @@ def coerce_value(path: str, value: Any, tp: Any) -> Any:
     if origin is tuple:
         (inner, _) = get_args(tp)
         if not isinstance(value, list | tuple):
-            raise ScenarioError(f"{path}: expected a list of numbers, got {value!r}")
+            kind = "strings" if inner is str else "numbers"
+            raise ScenarioError(f"{path}: expected a list of {kind}, got {value!r}")
         return tuple(coerce_value(f"{path}[{i}]", v, inner) for i, v in enumerate(value))
     if tp is bool:
         if not isinstance(value, bool):

@@ -138,6 +138,7 @@ def load_scenario(
         except (OSError, UnicodeDecodeError) as exc:
             raise ScenarioError(f"scenario: cannot read {str(path)!r}: {exc}") from None
         data = _resolve_base(_read_toml(text, str(path)))
+        _absolute_files(data, path.parent)
     else:
         data = _preset_data(str(source))
     for section in IGNORED_SECTIONS:
@@ -145,7 +146,24 @@ def load_scenario(
     for item in overrides:
         key, value = parse_override(item)
         set_dotted(data, key, value)
+    _absolute_files(data, Path.cwd())
     return build_scenario(data)
+
+
+FILE_FIELDS = ("profile_file", "net_file")  # [road]'s file names
+
+
+def _absolute_files(data: dict[str, Any], folder: Path) -> None:
+    """``[road]``'s relative file names made absolute against ``folder`` (the scenario
+    file's, or the working directory's for ``--set``): a run directory's ``scenario.toml``
+    then names the same files wherever it is read."""
+    road = data.get("road")
+    if not isinstance(road, dict):
+        return
+    for key in FILE_FIELDS:
+        value = road.get(key)
+        if isinstance(value, str) and value and not Path(value).expanduser().is_absolute():
+            road[key] = str((folder / value).resolve())
 
 
 # --------------------------------------------------------------------------- comparing

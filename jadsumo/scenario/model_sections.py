@@ -23,7 +23,9 @@ class CTM:
     cell_m: float = 100.0  # cell length Δp_s
     step_s: float = 3.0  # CTM step Δt_s (CFL: v_fr·Δt_s ≤ Δp_s)
     rho_jam_veh_km: float = 142.9  # jam density ρ_jam, 1/(s0 + L)
-    # the uphill section, from the sag's end p_se: the queue head of this truth stands there
+    # the uphill section, from the sag's end p_se: the queue head of this truth stands there.
+    # A road from a file (road.profile_file, road.net_file) ignores it: its sag cells are
+    # those after each of its sags, up to the next bend (jadsumo.truth.profile)
     sag_cells_from_m: float = 8900.0  # the cells from here to the exit have ρ_cr,sag
     v_fr_mps: float = 27.0  # initial free-flow speed v_fr
     rho_cr_nor_veh_km: float = 23.0  # initial critical density of the normal cells ρ_cr,nor

@@ -41,10 +41,11 @@ __all__ = [
 
 @dataclass(frozen=True)
 class Road:
-    """The corridor: a single-lane freeway section with a sag (paper eq. 1, §IV-A).
+    """The corridor: a single-lane freeway section with a sag (paper eq. 1, §IV-A), or with
+    the elevation of a profile file or of a route through a SUMO network.
 
     Positions are horizontal chainage [m] from the entrance (p_en = 0); the truth model's
-    gradient G(p) and elevation z(p) are :mod:`jadsumo.truth.road`'s ``grade`` and ``elevation``.
+    gradient table G(p) and the sags are :mod:`jadsumo.truth.profile`'s.
     """
 
     length_m: float = 10000.0  # to the exit p_ex [m]
@@ -52,6 +53,17 @@ class Road:
     sag_end_m: float = 8900.0  # p_se [m]: the grade is grade_up beyond here
     grade_down: float = -0.005  # G_d (fraction: -0.005 = -0.5 %)
     grade_up: float = 0.03  # G_u (fraction: 0.03 = +3 %)
+    # or a road from a file (the four sag fields above then stay at their defaults): the
+    # elevation along the chainage, from which the gradient and the sags are found
+    # (jadsumo.scenario.road_files); the road is the file's first length_m metres
+    profile_file: str = ""  # a CSV of chainage_m, elevation_m rows ("" = the parametric sag)
+    net_file: str = ""  # a SUMO network with elevation (z); the road follows route_edges
+    route_edges: tuple[str, ...] = ()  # the single-lane edges of net_file, entrance to exit
+
+    @property
+    def from_file(self) -> bool:
+        """True for a road read from ``profile_file`` or ``net_file`` (not the parametric sag)."""
+        return bool(self.profile_file or self.net_file)
 
     @property
     def sag_curvature_per_m(self) -> float:

@@ -16,9 +16,11 @@ Units are those of the field names (SI unless a name says veh/km, veh/h or perce
 
 from __future__ import annotations
 
+import dataclasses
 import re
 from typing import TYPE_CHECKING
 
+from jadsumo.scenario.road_files import MIN_BEND, bends, file_alignment, file_field
 from jadsumo.scenario.rules import (
     SUMO_TIME_RESOLUTION_S,
     fail,
@@ -112,10 +114,35 @@ def _validate_top_level(s: Scenario) -> None:
     positive("duration_s", s.duration_s, 86400.0)
 
 
+def _validate_file_road(s: Scenario) -> None:
+    """A ``[road]`` from a file: one file, the route's edges with a network only, the sag
+    fields left out, and the file's road (its first ``length_m``) with a sag."""
+    r = s.road
+    if r.profile_file and r.net_file:
+        fail("road.net_file", r.net_file, "road.profile_file is set too; give one of them")
+    field, value = file_field(r)
+    if r.profile_file and r.route_edges:
+        fail("road.route_edges", list(r.route_edges), "needs road.net_file, not profile_file")
+    for f in dataclasses.fields(r)[1:5]:  # the parametric sag's fields
+        if getattr(r, f.name) != f.default:
+            fail(f"road.{f.name}", getattr(r, f.name), f"must be left out with {field} (the "
+                 "road's gradient is the file's)")  # fmt: skip
+    road = file_alignment(r)
+    if not any(change > 0.0 for _, _, change in bends(road.chainage_m, road.z_m)):
+        fail(field, value, f"has no sag in its first road.length_m = {r.length_m:g} m (no "
+             f"place where the gradient rises by {100 * MIN_BEND:g} percentage points or "
+             "more); the scenario needs one")  # fmt: skip
+
+
 def _validate_road(s: Scenario) -> None:
-    """``[road]``: the length, the sag inside the road, the grades."""
+    """``[road]``: the length, the sag inside the road, the grades (or the road's file)."""
     r = s.road
     positive("road.length_m", r.length_m, 100_000.0)
+    if r.route_edges and not r.net_file:
+        fail("road.route_edges", list(r.route_edges), "needs road.net_file (their network)")
+    if r.from_file:
+        _validate_file_road(s)
+        return
     if not 0.0 < r.sag_begin_m < r.length_m:
         fail("road.sag_begin_m", r.sag_begin_m, f"must lie inside the road (0, {r.length_m:g})")
     if not r.sag_begin_m < r.sag_end_m < r.length_m:

@@ -36,8 +36,10 @@ def validate_ctm(s: Scenario) -> None:
     multiple("detectors.spacing_m", det.spacing_m, "ctm.cell_m", c.cell_m)
     positive("ctm.step_s", c.step_s, det.period_s)
     on_sumo_step("ctm.step_s", c.step_s, s)
-    if not 0.0 <= c.sag_cells_from_m < r.length_m or not (
-        c.sag_cells_from_m == 0.0 or is_multiple(c.sag_cells_from_m, c.cell_m)
+    # a road from a file has the sag cells after its sags (jadsumo.truth.profile)
+    if not r.from_file and (
+        not 0.0 <= c.sag_cells_from_m < r.length_m
+        or not (c.sag_cells_from_m == 0.0 or is_multiple(c.sag_cells_from_m, c.cell_m))
     ):
         fail(
             "ctm.sag_cells_from_m",
