@@ -34,6 +34,7 @@ from numpy.typing import ArrayLike
 from jadsumo.control.shadow import ShadowResult
 from jadsumo.estimation.ctm import CTMGrid
 from jadsumo.scenario.schema import Driver, Road
+from jadsumo.truth.profile import grade_at
 
 __all__ = ["SUBSTEPS", "bounded_shadow", "free_road_accel"]
 
@@ -44,13 +45,7 @@ SUBSTEPS = 12
 def free_road_accel(v_mps: float, pos_m: float, driver: Driver, road: Road) -> float:
     """The free-road IDM+ acceleration with the road gradient, no compensation [m/s²]:
     ``α·(1 − (v/v_des)^δ) − θ·G(p)`` (paper eqs. 2-4 without the interaction term)."""
-    if pos_m <= road.sag_begin_m:
-        g = road.grade_down
-    elif pos_m >= road.sag_end_m:
-        g = road.grade_up
-    else:
-        f = (pos_m - road.sag_begin_m) / (road.sag_end_m - road.sag_begin_m)
-        g = road.grade_down + f * (road.grade_up - road.grade_down)
+    g = grade_at(pos_m, road)
     free = driver.alpha_mps2 * (1.0 - (max(v_mps, 0.0) / driver.v_des_mps) ** driver.delta)
     return free - driver.theta_mps2 * g
 

@@ -33,6 +33,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from jadsumo.numeric import FloatArray
 from jadsumo.scenario.schema import Scenario
+from jadsumo.truth.profile import sag_sections
 from jadsumo.units import veh_km_to_si
 
 
@@ -52,6 +53,8 @@ class CTMGrid:
         step_s: Time step Δt_s [s].
         sag_from_cell: First cell of the sag-uphill section (0..n_cells; ``n_cells`` = no sag
             cells). Cells with index ``>= sag_from_cell`` use ``rho_cr_sag``.
+        sag_sections: Or (a road with several sags) the sag cells as ``[first, end)`` cell
+            ranges, one per section after a sag; empty = ``sag_from_cell`` to the exit.
         rho_jam_vpm: Jam density ρ_jam [veh/m] (known, not estimated).
         theta_ini: Initial θ = [v_fr (m/s), ρ_cr,nor, ρ_cr,sag (veh/m)] (the paper's "ini").
     """
@@ -62,23 +65,35 @@ class CTMGrid:
     sag_from_cell: int
     rho_jam_vpm: float
     theta_ini: tuple[float, float, float]
+    sag_sections: tuple[tuple[int, int], ...] = ()
 
     @classmethod
     def from_scenario(cls, scenario: Scenario) -> CTMGrid:
         """The scenario's ``[ctm]`` on ``road.length_m``, in SI units: the cells tile the road
-        and the sag cells start at ``ctm.sag_cells_from_m`` (a cell boundary)."""
-        c = scenario.ctm
+        and the sag cells start at ``ctm.sag_cells_from_m`` (a cell boundary); on a road from a
+        file they are the cells whose centre lies in a section after a sag
+        (:func:`jadsumo.truth.profile.sag_sections`)."""
+        c, road = scenario.ctm, scenario.road
+        n_cells = round(road.length_m / c.cell_m)
+        first = round(c.sag_cells_from_m / c.cell_m)
+        sections: tuple[tuple[int, int], ...] = ()
+        if road.from_file:  # the cells i with (i + 1/2)·Δp_s in [a, b)
+            ranges = [(math.ceil(a / c.cell_m - 0.5), math.ceil(b / c.cell_m - 0.5))
+                      for a, b in sag_sections(road)]  # fmt: skip
+            sections = tuple((i, j) for i, j in ranges if j > i)
+            first = min((i for i, _ in sections), default=n_cells)
         return cls(
             cell_m=c.cell_m,
-            n_cells=round(scenario.road.length_m / c.cell_m),
+            n_cells=n_cells,
             step_s=c.step_s,
-            sag_from_cell=round(c.sag_cells_from_m / c.cell_m),
+            sag_from_cell=first,
             rho_jam_vpm=veh_km_to_si(c.rho_jam_veh_km),
             theta_ini=(
                 c.v_fr_mps,
                 veh_km_to_si(c.rho_cr_nor_veh_km),
                 veh_km_to_si(c.rho_cr_sag_veh_km),
             ),
+            sag_sections=sections,
         )
 
     @property
@@ -94,7 +109,12 @@ class CTMGrid:
     @cached_property
     def is_sag(self) -> NDArray[np.bool_]:
         """Per-cell flag: True for sag-uphill cells (read-only)."""
-        flags = np.arange(self.n_cells) >= self.sag_from_cell
+        cells = np.arange(self.n_cells)
+        flags = cells >= self.sag_from_cell
+        if self.sag_sections:
+            flags = np.zeros(self.n_cells, dtype=bool)
+            for first, end in self.sag_sections:
+                flags |= (cells >= first) & (cells < end)
         flags.setflags(write=False)
         return flags
 

@@ -47,7 +47,7 @@ from jadsumo.sim.sumo import SumoSession
 from jadsumo.truth.drivers import driver_schedule
 from jadsumo.truth.kernel import advance_platoon, idm_step_accel, kernel_driver
 from jadsumo.truth.loops import LoopMeasurement, LoopMeter
-from jadsumo.truth.road import grade
+from jadsumo.truth.profile import grade_table
 
 
 def simulate(
@@ -139,8 +139,8 @@ class CoSimulation:
         self.geom = geom = files.geometry
         # grade as a function of lane position: both maps are linear between the shape points,
         # so interpolating this table is exact
-        self.table_lane = geom.to_lane_pos(geom.shape_x)
-        self.table_grade = grade(geom.shape_x, scenario.road)
+        table_chainage, self.table_grade = grade_table(scenario.road)
+        self.table_lane = geom.to_lane_pos(table_chainage)
         self.det_ids = loop_ids(scenario)
         s = scenario
         self.rec = Recorder(s, loop_chainages(s), self.det_ids, record_trajectories=record)

@@ -3,7 +3,8 @@
 The corridor is one single-lane edge ``road`` from node ``entrance`` (chainage 0) to ``exit``. Its
 shape carries the elevation z(p) of paper eq. 1 integrated along the chainage, with a point every
 ``SAG_POINT_SPACING_M`` inside the sag, so that SUMO's slope of every shape segment equals the
-grade G(p) to better than 1e-4. SUMO measures lane positions along the 3-D shape; the
+grade G(p) to better than 1e-4; a road from a file is one edge along its alignment
+(:mod:`jadsumo.sim.route_net`). SUMO measures lane positions along the 3-D shape; the
 :class:`LaneGeometry` read back from the generated net converts lane positions to chainage.
 """
 
@@ -19,17 +20,18 @@ import numpy as np
 from numpy.typing import NDArray
 
 from jadsumo.numeric import FloatArray
-from jadsumo.scenario.schema import Road, Scenario
+from jadsumo.scenario.schema import Scenario
+from jadsumo.sim.route_net import write_route_xml
 from jadsumo.sim.sumo import sumo_home
 from jadsumo.sim.sumo_files import xml_open
 from jadsumo.truth.demand import arrival_times
+from jadsumo.truth.profile import shape_chainage
 from jadsumo.truth.road import elevation
 
 EDGE_ID = "road"
 LANE_ID = "road_0"
 CAR_TYPE = "car"
 SPEED_LIMIT_MPS = 40.0  # above any allowed v_des: the lane never caps the desired speed
-SAG_POINT_SPACING_M = 1.0
 PRECISION = 6  # netconvert --precision (digits after the point, for x/y and z)
 NET_FILES = ("sag.nod.xml", "sag.edg.xml", "sag.net.xml")
 
@@ -39,15 +41,11 @@ def netconvert_binary() -> str:
     return str(sumo_home() / "bin" / "netconvert")
 
 
-def shape_chainage(road: Road) -> FloatArray:
-    """Chainages [m] of the edge's shape points: the ends, the sag's ends and dense in the sag."""
-    sag = np.arange(road.sag_begin_m, road.sag_end_m, SAG_POINT_SPACING_M)
-    pts = np.concatenate(([0.0], sag, [road.sag_end_m, road.length_m]))
-    return np.unique(pts)
-
-
 def write_plain_xml(scenario: Scenario, out_dir: Path) -> tuple[Path, Path]:
-    """Write ``sag.nod.xml`` and ``sag.edg.xml`` (elevations from eq. 1) into ``out_dir``."""
+    """Write ``sag.nod.xml`` and ``sag.edg.xml`` into ``out_dir``: the parametric sag
+    (elevations from eq. 1), or a road from a file (:mod:`jadsumo.sim.route_net`)."""
+    if scenario.road.from_file:
+        return write_route_xml(scenario, out_dir, EDGE_ID, SPEED_LIMIT_MPS, PRECISION)
     road = scenario.road
     x = shape_chainage(road)
     z = elevation(x, road)
@@ -125,7 +123,8 @@ class LaneGeometry:
     """Lane position (SUMO, along the 3-D shape) ↔ chainage (horizontal, from the entrance).
 
     SUMO's lane position s relates to the distance along the 3-D shape by the lane's
-    length/shape-length factor; the shape's x coordinate is the chainage.
+    length/shape-length factor; the chainage is the horizontal length along the shape (the
+    x coordinate on the parametric road, which runs along x from 0).
     """
 
     shape_s: FloatArray  # cumulative 3-D length along the shape at each point [m]
@@ -140,9 +139,10 @@ class LaneGeometry:
         lane = net.getLane(LANE_ID)
         pts = np.array(lane.getShape3D(), dtype=float)
         seg = np.sqrt((np.diff(pts, axis=0) ** 2).sum(axis=1))
+        flat = np.hypot(np.diff(pts[:, 0]), np.diff(pts[:, 1]))  # the chainage's pieces
         return cls(
             shape_s=np.concatenate(([0.0], np.cumsum(seg))),
-            shape_x=pts[:, 0].copy(),
+            shape_x=np.concatenate(([0.0], np.cumsum(flat))),
             lane_length_m=float(lane.getLength()),
         )
 
