@@ -13,13 +13,14 @@ the horizontal length along them. The road is the first ``road.length_m`` metres
 G = Δz/Δp: piecewise constant, as SUMO's own shape is (the table the truth model evaluates is
 :mod:`jadsumo.truth.profile`'s).
 
-**Bends** are where the gradient changes: at a point where it rises by more than
-:data:`GRADE_EPS` the road bends up, where it falls it bends down. Consecutive bends of one
-direction, less than :data:`BEND_JOIN_M` apart and with no bend of the other direction in
-between, are one vertical curve; a curve whose total change is at least :data:`MIN_BEND` is a
-**sag** (the gradient rises) or a **crest** (it falls), from its first bend to its last.
-Smaller wiggles (survey noise) are neither. These functions run once per validation of a
-scenario; the files are read once per file version (cached on path, size and mtime).
+**Bends** are the points where the gradient changes by more than :data:`GRADE_EPS`.
+Consecutive bends at most :data:`BEND_JOIN_M` apart are one vertical curve (a curve sampled
+point by point, or a junction that netconvert keeps level between two grades); a curve whose
+net change of gradient is at least :data:`MIN_BEND` is a **sag** (the gradient rises) or a
+**crest** (it falls), from its first bend to its last; smaller ones are neither. Survey noise
+(a heightmap's) joins everything into one curve: smooth such a profile first. These functions
+run once per validation of a scenario; the files are read once per file version (cached on
+path, size and mtime).
 """
 
 from __future__ import annotations
@@ -53,7 +54,7 @@ __all__ = [
 GRADE_EPS = 1e-6
 """A change of gradient at a point smaller than this is round-off, not a bend [-]."""
 BEND_JOIN_M = 50.0
-"""Bends of one direction closer than this [m] belong to one vertical curve."""
+"""Bends closer than this [m] belong to one vertical curve."""
 MIN_BEND = 0.005
 """The least total change of gradient of a sag or a crest: 0.5 percentage points [-]."""
 MAX_GRADE = 0.1
@@ -222,19 +223,15 @@ def _route_points(net: Any, edges: tuple[str, ...], file: str) -> Any:
 
 def bends(chainage_m: FloatArray, z_m: FloatArray) -> list[tuple[float, float, float]]:
     """The sags and crests of an alignment: ``(begin_m, end_m, change)`` in order, ``change``
-    the total change of gradient (> 0 a sag, < 0 a crest); the rules are the module's."""
+    the net change of gradient (> 0 a sag, < 0 a crest); the rules are the module's."""
     p = np.asarray(chainage_m, dtype=np.float64)
     dg = np.diff(np.diff(z_m) / np.diff(p))  # at the interior points p[1:-1]
-    out: list[tuple[float, float, float]] = []
-    cur: list[float] | None = None  # [begin, end, change]
+    curves: list[list[float]] = []  # [begin, end, change]
     for k in np.flatnonzero(np.abs(dg) > GRADE_EPS):
         at, d = float(p[k + 1]), float(dg[k])
-        if cur is not None and (cur[2] > 0) == (d > 0) and at - cur[1] <= BEND_JOIN_M:
-            cur[1], cur[2] = at, cur[2] + d
-            continue
-        if cur is not None and abs(cur[2]) >= MIN_BEND:
-            out.append((cur[0], cur[1], cur[2]))
-        cur = [at, at, d]
-    if cur is not None and abs(cur[2]) >= MIN_BEND:
-        out.append((cur[0], cur[1], cur[2]))
-    return out
+        if curves and at - curves[-1][1] <= BEND_JOIN_M:
+            curves[-1][1] = at
+            curves[-1][2] += d
+        else:
+            curves.append([at, at, d])
+    return [(b, e, c) for b, e, c in curves if abs(c) >= MIN_BEND]
