@@ -124,7 +124,7 @@ def file_alignment(road: Road) -> Alignment:
         st = path.resolve().stat()
     except OSError:
         what = "a CSV of chainage_m,elevation_m" if road.profile_file else "a SUMO network"
-        fail(name, value, f"no such file; expected {what} (relative to the scenario's folder)")
+        fail(name, value, f"no such file: must name {what} (relative to the scenario's folder)")
     key = (str(path.resolve()), st.st_mtime_ns, st.st_size)
     full = _read_profile(*key) if road.profile_file else _read_route(*key, road.route_edges)
     if not road.length_m <= full.length_m + 1e-6:

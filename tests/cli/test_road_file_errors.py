@@ -79,7 +79,7 @@ BAD = [
      "must start with the header row chainage_m,elevation_m"),
     (["run", "--set", "road.profile_file='steep.csv'"],
      "the piece 0-100 m has a gradient of +12.00 %; it must be in [-10 %, +10 %]"),
-    (["run", "--set", "road.profile_file='nope.csv'"], "no such file; expected a CSV"),
+    (["run", "--set", "road.profile_file='nope.csv'"], "no such file: must name a CSV"),
 ]  # fmt: skip
 
 
