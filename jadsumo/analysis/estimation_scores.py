@@ -12,6 +12,7 @@ import pandas as pd
 from jadsumo.control.forecast import JAM_SPEED_MPS
 from jadsumo.estimation.periodic import PeriodicEstimation
 from jadsumo.numeric import FloatArray
+from jadsumo.truth.profile import main_sag
 
 
 def cell_densities(
@@ -124,10 +125,11 @@ def estimation_products(
     estimates = est.estimates_table(true_rho, true_v)
     params = est.parameters_table()
     cap_nor = 3600.0 * d.v_des_mps / (d.s0_m + d.v_des_mps * d.T_s + d.length_m)
+    sag_begin_m, sag_end_m = main_sag(s.road)
     fd = true_fundamental_diagram(
         detectors,
-        sag_begin_m=s.road.sag_begin_m,
-        sag_end_m=s.road.sag_end_m,
+        sag_begin_m=sag_begin_m,
+        sag_end_m=sag_end_m,
         capacity_nor_veh_h=cap_nor,
     )
     rmse, _ = density_rmse(estimates, congested_above_veh_km=np.inf)

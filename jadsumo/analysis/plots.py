@@ -11,6 +11,7 @@ from matplotlib.colors import Normalize
 from matplotlib.figure import Figure
 
 from jadsumo.scenario.schema import Scenario
+from jadsumo.truth.profile import sags
 
 SPEED_CMAP = "cividis"  # speeds: perceptually uniform and colour-blind safe (dark = slow)
 DENSITY_CMAP = "viridis"  # densities: perceptually uniform (bright = dense)
@@ -30,7 +31,7 @@ def time_space_diagram(
 ) -> Figure:
     """Trajectories in the time-space plane coloured by speed [m/s] (paper Fig. 5 style).
 
-    The sag (``road.sag_begin_m`` – ``road.sag_end_m``) is shaded and the loops drawn as thin
+    The sags (:func:`jadsumo.truth.profile.sags`) are shaded and the loops drawn as thin
     horizontal lines. Positions are shown in km, time in minutes.
 
     Args:
@@ -98,17 +99,17 @@ def _draw_speed_segments(
 
 
 def _draw_sag_and_loops(ax: Axes, scenario: Scenario, loop_pos_m: np.ndarray | None) -> None:
-    """The sag shaded and labelled; the loops (if given) as thin horizontal lines."""
-    road = scenario.road
-    ax.axhspan(road.sag_begin_m / 1000, road.sag_end_m / 1000, color="0.5", alpha=0.25, lw=0)
-    ax.text(
-        0.005,
-        (road.sag_begin_m + road.sag_end_m) / 2000,
-        " sag",
-        transform=ax.get_yaxis_transform(),
-        va="center",
-        fontsize=8,
-    )
+    """The sags shaded and labelled; the loops (if given) as thin horizontal lines."""
+    for begin_m, end_m in sags(scenario.road):
+        ax.axhspan(begin_m / 1000, end_m / 1000, color="0.5", alpha=0.25, lw=0)
+        ax.text(
+            0.005,
+            (begin_m + end_m) / 2000,
+            " sag",
+            transform=ax.get_yaxis_transform(),
+            va="center",
+            fontsize=8,
+        )
     if loop_pos_m is not None:
         for p in np.asarray(loop_pos_m, dtype=float):
             ax.axhline(p / 1000, color="k", lw=0.3, alpha=0.5)
@@ -205,8 +206,9 @@ def density_comparison(estimates: pd.DataFrame, scenario: Scenario) -> Figure:
         mesh = ax.pcolormesh(
             t, x, table.to_numpy(), shading="nearest", cmap=DENSITY_CMAP, vmin=0, vmax=vmax
         )
-        ax.axhline(scenario.road.sag_begin_m / 1000, color="w", lw=0.6, ls="--")
-        ax.axhline(scenario.road.sag_end_m / 1000, color="w", lw=0.6, ls="--")
+        for sag_m in sags(scenario.road):
+            for at_m in sag_m:
+                ax.axhline(at_m / 1000, color="w", lw=0.6, ls="--")
         ax.set_title(title)
         ax.set_xlabel("time [min]")
     axes[0].set_ylabel("position [km]")

@@ -30,6 +30,7 @@ from jadsumo.control.controller import JADController
 from jadsumo.estimation.periodic import PeriodicEstimation
 from jadsumo.scenario.schema import Scenario
 from jadsumo.sim.sumo import SumoSession
+from jadsumo.truth.profile import main_sag
 
 VIEW = "View #0"
 STRIP_Y = (6.0, 14.0)  # the estimate strip, metres beside the lane (the lane is at y ≈ -1.6)
@@ -101,7 +102,7 @@ class GuiView:
     def on_start(self, sim: SumoSession) -> None:
         gui = self._gui(sim)
         road = self.scenario.road
-        self._centre = road.sag_end_m - 0.4 * VIEW_WIDTH_M  # the jam: its head at the right
+        self._centre = main_sag(road)[1] - 0.4 * VIEW_WIDTH_M  # the jam: its head at the right
         gui.setZoom(VIEW, view_zoom(self.scenario))
         gui.setOffset(VIEW, self._centre, 0.0)
         cell = self.scenario.ctm.cell_m

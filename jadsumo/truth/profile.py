@@ -40,6 +40,7 @@ __all__ = [
     "alignment",
     "grade_at",
     "grade_table",
+    "main_sag",
     "sag_sections",
     "sags",
     "shape_chainage",
@@ -103,6 +104,17 @@ def sags(road: Road) -> list[tuple[float, float]]:
         return [(road.sag_begin_m, road.sag_end_m)]
     a = file_alignment(road)
     return [(b, e) for b, e, change in bends(a.chainage_m, a.z_m) if change > 0.0]
+
+
+def main_sag(road: Road) -> tuple[float, float]:
+    """``(begin_m, end_m)`` of the sag where the gradient rises most (the first of equals):
+    the one the run's true FD and figures are about; the parametric road's one sag."""
+    if not road.from_file:
+        return road.sag_begin_m, road.sag_end_m
+    a = file_alignment(road)
+    found = [(c, -b, e) for b, e, c in bends(a.chainage_m, a.z_m) if c > 0.0]
+    _, b, e = max(found)
+    return -b, e
 
 
 def sag_sections(road: Road) -> list[tuple[float, float]]:

@@ -16,6 +16,7 @@ from jadsumo.truth.profile import (
     alignment,
     grade_at,
     grade_table,
+    main_sag,
     sag_sections,
     sags,
     shape_chainage,
@@ -57,6 +58,7 @@ def test_the_gradient_of_each_piece_is_the_closed_form_at_its_middle(two_sags: R
 
 def test_two_sags_a_crest_and_the_sag_cells_after_each_sag(two_sags: Road) -> None:
     assert sags(two_sags) == [(1500.0, 1800.0), (4200.0, 4500.0)]
+    assert main_sag(two_sags) == (4200.0, 4500.0)  # +3.5 points against +1.5
     # after each sag: to the crest's begin, and to the exit
     assert sag_sections(two_sags) == [(1800.0, 2600.0), (4500.0, 6000.0)]
     s = Scenario().replace(
@@ -74,6 +76,7 @@ def test_the_default_road_keeps_its_table_and_its_sag_cells() -> None:
     np.testing.assert_array_equal(fp, grade(xp, road))
     np.testing.assert_array_equal(alignment(road).z_m, elevation(xp, road))
     assert sags(road) == [(8600.0, 8900.0)] and sag_sections(road) == [(8900.0, 10000.0)]
+    assert main_sag(road) == (8600.0, 8900.0)
     grid = CTMGrid.from_scenario(load_scenario("default"))
     assert np.flatnonzero(grid.is_sag).tolist() == list(range(89, 100))
     for x in (0.0, 8600.0, 8750.0, 8900.0, 9500.0):  # the bounded shadow's closed form
