@@ -152,7 +152,7 @@ class JADController:
 
     def _released(self, abv_pos_m: float | None) -> bool:
         """Whether the finished current AbV has passed ``jad.release_m`` (or left the road)."""
-        return abv_pos_m is None or abv_pos_m >= self.jad.release_m
+        return abv_pos_m is None or abv_pos_m >= self.jad.release_point_m
 
     def _states(self) -> FloatArray:
         """The CTM run ahead over the horizon from the current estimate."""

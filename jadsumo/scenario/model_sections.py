@@ -23,7 +23,9 @@ class CTM:
     cell_m: float = 100.0  # cell length Δp_s
     step_s: float = 3.0  # CTM step Δt_s (CFL: v_fr·Δt_s ≤ Δp_s)
     rho_jam_veh_km: float = 142.9  # jam density ρ_jam, 1/(s0 + L)
-    # the uphill section, from the sag's end p_se: the queue head of this truth stands there
+    # the uphill section, from the sag's end p_se: the queue head of this truth stands there.
+    # A road from a file (road.profile_file, road.net_file) ignores it: its sag cells are
+    # those after each of its sags, up to the next bend (jadsumo.truth.profile)
     sag_cells_from_m: float = 8900.0  # the cells from here to the exit have ρ_cr,sag
     v_fr_mps: float = 27.0  # initial free-flow speed v_fr
     rho_cr_nor_veh_km: float = 23.0  # initial critical density of the normal cells ρ_cr,nor
@@ -97,10 +99,15 @@ class JAD:
     # dispatch the next, up to max_abvs (jadsumo.control.controller)
     mode: Literal["single", "sequential"] = "single"  # one AbV, or AbVs one after another
     max_abvs: int = 5  # the most AbVs a sequential run dispatches
-    release_m: float = 8900.0  # the chainage an AbV must pass before the next may go
+    release_m: float = 0.0  # the chainage an AbV must pass before the next may go; 0 = p_jen_m
     # "estimate": the end time and the trigger from the estimate (the EKF, or the open loop);
     # "oracle": from the twin's true traffic (the same vehicles uncontrolled), an upper bound
     prediction: Literal["estimate", "oracle"] = "estimate"  # what t_ep is predicted from
+
+    @property
+    def release_point_m(self) -> float:
+        """Where the last AbV releases the next (sequential): ``release_m``, or p_jen if 0."""
+        return self.release_m or self.p_jen_m
 
     @property
     def n_abvs_max(self) -> int:

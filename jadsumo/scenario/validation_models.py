@@ -40,8 +40,10 @@ def validate_ctm(s: Scenario) -> None:
     multiple("detectors.spacing_m", det.spacing_m, "ctm.cell_m", c.cell_m)
     positive("ctm.step_s", c.step_s, det.period_s)
     on_sumo_step("ctm.step_s", c.step_s, s)
-    if not 0.0 <= c.sag_cells_from_m < r.length_m or not (
-        c.sag_cells_from_m == 0.0 or is_multiple(c.sag_cells_from_m, c.cell_m)
+    # a road from a file has the sag cells after its sags (jadsumo.truth.profile)
+    if not r.from_file and (
+        not 0.0 <= c.sag_cells_from_m < r.length_m
+        or not (c.sag_cells_from_m == 0.0 or is_multiple(c.sag_cells_from_m, c.cell_m))
     ):
         fail(
             "ctm.sag_cells_from_m",
@@ -150,12 +152,12 @@ def validate_sequence(s: Scenario) -> None:
     j = s.jad
     if not 1 <= j.max_abvs <= 100:
         fail("jad.max_abvs", j.max_abvs, "must be an integer in [1, 100]")
-    if not j.p_jen_m <= j.release_m <= s.road.length_m:
+    if j.release_m != 0.0 and not j.p_jen_m <= j.release_m <= s.road.length_m:
         fail(
             "jad.release_m",
             j.release_m,
-            f"must be in [jad.p_jen_m = {j.p_jen_m:g}, road.length_m = {s.road.length_m:g}] "
-            "(one AbV at a time on the slow-in section)",
+            f"must be 0 (= jad.p_jen_m) or in [jad.p_jen_m = {j.p_jen_m:g}, road.length_m = "
+            f"{s.road.length_m:g}] (one AbV at a time on the slow-in section)",
         )
     if j.mode == "sequential" and j.dispatch != "trigger":
         fail("jad.mode", "sequential", "needs jad.dispatch = 'trigger' (AbVs of the stream)")

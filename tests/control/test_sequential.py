@@ -176,7 +176,10 @@ def test_sequential_fields_are_validated() -> None:
         s.replace({"jad.mode": "sequential"})
     with pytest.raises(ScenarioError, match=r"jad\.max_abvs = 0: must be an integer in \[1, 100\]"):
         s.replace({"jad.max_abvs": 0})
-    with pytest.raises(ScenarioError, match=r"jad\.release_m = 8000\.0: must be in \[jad\.p_jen_m"):
+    with pytest.raises(
+        ScenarioError,
+        match=r"jad\.release_m = 8000\.0: must be 0 \(= jad\.p_jen_m\) or in \[jad\.p_jen_m",
+    ):
         s.replace({"jad.release_m": 8000.0})
     with pytest.raises(ScenarioError, match=r"jad\.prediction = 'oracle': needs jad\.twin = true"):
         s.replace({**SEQ, "jad.prediction": "oracle", "jad.twin": False})
@@ -202,4 +205,5 @@ def test_a_sequence_fails_if_any_abv_fails() -> None:
     assert sequence_outcome(["proper", "over", "no-jam"]) == "over"
     assert sequence_outcome(["no-jam", "proper"]) == "proper"
     assert sequence_outcome(["no-jam", "not-engaged"]) == "no-jam"
-    assert math.isfinite(Scenario().jad.release_m)
+    assert Scenario().jad.release_point_m == Scenario().jad.p_jen_m  # release_m = 0: p_jen
+    assert math.isfinite(Scenario().replace({"jad.release_m": 9000.0}).jad.release_point_m)

@@ -49,7 +49,7 @@ def test_abvs_go_one_after_another(seq_run: Path) -> None:
         later = travel[travel.depart_s > t].sort_values("depart_s", kind="stable")
         assert later.index[0] == vid  # the first vehicle to enter after the trigger
         if k:  # not before the last AbV passed release_m
-            assert t >= _crossing(traj, vids[k - 1], s.jad.release_m)
+            assert t >= _crossing(traj, vids[k - 1], s.jad.release_point_m)
     assert m["collisions"] == 0 and m["n_not_inserted"] == 0
 
 
