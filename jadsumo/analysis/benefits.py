@@ -1,4 +1,5 @@
-"""Fig. 6: the benefits of JAD (ΔATT, ΔAFC) without and with DA per case, over seeds.
+"""The paper set's summary figures: Fig. 6, the benefits of JAD (ΔATT, ΔAFC) without and with
+DA per case, over seeds; and the sensitivity chart, ΔATT over the grid of initial parameters.
 
 Bars are the mean over seeds, error bars the 95 % Student-t interval
 (:mod:`jadsumo.analysis.replication`), and each seed's value is drawn as a dot over its bar;
@@ -11,9 +12,12 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 from matplotlib.axes import Axes
+from matplotlib.colors import Normalize
 from matplotlib.figure import Figure
 
 from jadsumo.analysis.replication import Interval, finite_or_nan, mean_interval
+
+DELTA_CMAP = "BrBG"  # ΔATT, signed, centred on 0: a colour-blind-safe diverging map
 
 WIDTH = 0.38
 
@@ -109,3 +113,50 @@ def _labels(
                 fontsize=8,
                 color=colour,
             )
+
+
+def sensitivity_chart(summary: pd.DataFrame, threshold_s: float = -6.0) -> Figure:
+    """ΔATT over the grid of initial v_fr × ρ_cr,sag, without and with DA (one row per ρ_cr,nor).
+
+    Each cell shows ΔATT [s/veh] and the outcome's initial (P proper, U under, O over); red
+    text marks a significant deterioration (ΔATT below ``threshold_s``).
+    """
+    cols = ["v_fr_ini_mps", "rho_cr_nor_ini_veh_km", "rho_cr_sag_ini_veh_km"]
+    rows = summary.dropna(subset=cols)
+    v_levels = sorted(rows[cols[0]].unique())
+    nor_levels = sorted(rows[cols[1]].unique())
+    sag_levels = sorted(rows[cols[2]].unique())
+    fig = Figure(figsize=(9, 3.2 * len(nor_levels) + 0.6), layout="constrained")
+    axes = np.atleast_2d(fig.subplots(len(nor_levels), 2, squeeze=False))
+    finite = rows["delta_att_s"].dropna().astype(float)
+    lim = max(abs(float(finite.min())), abs(float(finite.max())), 1.0) if len(finite) else 1.0
+    norm = Normalize(-lim, lim)
+    image = None
+    for r, nor in enumerate(nor_levels):
+        for k, da in enumerate((False, True)):
+            ax: Axes = axes[r, k]
+            grid = np.full((len(sag_levels), len(v_levels)), np.nan)
+            sub = rows[(rows[cols[1]] == nor) & (rows["da"] == da)]
+            for row in sub.itertuples():
+                i = sag_levels.index(getattr(row, cols[2]))
+                j = v_levels.index(getattr(row, cols[0]))
+                value = row.delta_att_s
+                grid[i, j] = np.nan if value is None else float(value)
+                outcome = str(row.outcome)[:1].upper() if isinstance(row.outcome, str) else "?"
+                text = "n/a" if not np.isfinite(grid[i, j]) else f"{grid[i, j]:.1f}"
+                bad = np.isfinite(grid[i, j]) and grid[i, j] < threshold_s
+                ax.text(j, i, f"{text}\n{outcome}", ha="center", va="center", fontsize=9,
+                        color="#c00000" if bad else "k",
+                        weight="bold" if bad else "normal")  # fmt: skip
+            image = ax.imshow(
+                grid, cmap=DELTA_CMAP, norm=norm, origin="lower", aspect="auto", alpha=0.55
+            )
+            ax.set_xticks(range(len(v_levels)), [f"{v:g}" for v in v_levels])
+            ax.set_yticks(range(len(sag_levels)), [f"{s:g}" for s in sag_levels])
+            ax.set_xlabel("initial v_fr [m/s]")
+            ax.set_ylabel("initial ρ_cr,sag [veh/km]")
+            ax.set_title(f"{'with' if da else 'without'} DA, initial ρ_cr,nor = {nor:g} veh/km")
+    if image is not None:
+        fig.colorbar(image, ax=axes, label="ΔATT [s/veh] (positive: JAD helped)")
+    fig.suptitle("Sensitivity to the initial parameters (P proper, U under, O over)")
+    return fig

@@ -10,12 +10,12 @@ from matplotlib.collections import LineCollection
 from matplotlib.colors import Normalize
 from matplotlib.figure import Figure
 
+from jadsumo.analysis.travel import abv_vehicles
 from jadsumo.scenario.schema import Scenario
 from jadsumo.truth.profile import sags
 
 SPEED_CMAP = "cividis"  # speeds: perceptually uniform and colour-blind safe (dark = slow)
 DENSITY_CMAP = "viridis"  # densities: perceptually uniform (bright = dense)
-DELTA_CMAP = "BrBG"  # ΔATT, signed, centred on 0: a colour-blind-safe diverging map
 
 
 def time_space_diagram(
@@ -56,14 +56,10 @@ def time_space_diagram(
         _draw_speed_segments(fig, ax, traj, every_nth_vehicle, Normalize(vmin=0.0, vmax=v_top))
     _draw_sag_and_loops(ax, scenario, loop_pos_m)
     _draw_driver_changes(ax, scenario)
-    tracks: list[tuple[pd.DataFrame | None, str, str]] = [
-        (traj, "-", "AbV"),
-        (twin_traj, "--", "AbV without JAD (twin)"),
-    ]
-    for tdf, style, label in tracks:
-        if tdf is not None and "is_abv" in tdf and tdf["is_abv"].any():
-            a = tdf[tdf["is_abv"]].sort_values("t_s")
-            ax.plot(a.t_s / 60, a.pos_m / 1000, style, color="magenta", lw=1.8, label=label)
+    abvs = abv_vehicles(traj) if "is_abv" in traj else []
+    _draw_abvs(ax, traj, abvs, "-", "AbV")
+    if twin_traj is not None:  # the same vehicles uncontrolled
+        _draw_abvs(ax, twin_traj, abvs, "--", "AbV without JAD (twin)")
     if predictions is not None and not predictions.empty:
         _draw_predictions(ax, predictions, scenario.jad.p_ep_m)
     if ax.get_legend_handles_labels()[0]:
@@ -76,8 +72,76 @@ def time_space_diagram(
     return fig
 
 
+def _draw_abvs(ax: Axes, traj: pd.DataFrame, vehicles: list[str], style: str, label: str) -> None:
+    """Each AbV's track (numbered from 1 in the order dispatched), one legend entry."""
+    for k, vid in enumerate(vehicles, start=1):
+        a = traj[traj["vehicle"] == vid].sort_values("t_s")
+        if a.empty:
+            continue
+        ax.plot(a.t_s / 60, a.pos_m / 1000, style, color="magenta", lw=1.8,
+                label=label if k == 1 else None, gid=f"abv-{k}")  # fmt: skip
+        if len(vehicles) > 1:
+            start = (a.t_s.iloc[0] / 60, 0.0)
+            ax.annotate(str(k), start, xytext=(0, 3), textcoords="offset points",
+                        color="magenta", fontsize=8, ha="center")  # fmt: skip
+
+
+def jad_and_twin(
+    traj: pd.DataFrame,
+    twin_traj: pd.DataFrame,
+    scenario: Scenario,
+    predictions: pd.DataFrame | None = None,
+    *,
+    every_nth_vehicle: int = 1,
+) -> Figure:
+    """The JAD run beside its no-JAD twin (paper Fig. 5 style, shared axes): every AbV in both
+    (in the twin, the same vehicles uncontrolled), the predicted end points on the JAD side,
+    the true ones (where each twin AbV reaches p_ep) on the twin's, so the absorption shows as
+    the jam missing on the right that is there on the left."""
+    fig = Figure(figsize=(15, 5.5), layout="constrained")
+    ax_n, ax_j = fig.subplots(1, 2, sharex=True, sharey=True)
+    norm = Normalize(vmin=0.0, vmax=scenario.driver.v_des_mps)
+    abvs = abv_vehicles(traj)
+    for ax, tdf, style, title in (
+        (ax_n, twin_traj, "--", "no JAD (twin): the same vehicles uncontrolled"),
+        (ax_j, traj, "-", "JAD"),
+    ):
+        if not tdf.empty:
+            _draw_speed_segments(fig, ax, tdf, every_nth_vehicle, norm, colorbar=ax is ax_j)
+        _draw_sag_and_loops(ax, scenario, None)
+        _draw_abvs(ax, tdf, abvs, style, "AbV" if ax is ax_j else "AbV uncontrolled")
+        ax.axhline(scenario.jad.p_ep_m / 1000, color="magenta", lw=0.6, ls=":")
+        ax.set_title(f"{scenario.name}: {title}", fontsize=10)
+        ax.set_xlabel("time [min]")
+    p_ep = scenario.jad.p_ep_m
+    ends = [_first_crossing(twin_traj, vid, p_ep) for vid in abvs]
+    t_true = [t for t in ends if t is not None]
+    ax_n.plot(np.asarray(t_true) / 60, np.full(len(t_true), p_ep / 1000), "o", mfc="none",
+              color="k", ms=7, label="true end point (twin AbV at p_ep)")  # fmt: skip
+    if predictions is not None and not predictions.empty:
+        _draw_predictions(ax_j, predictions, p_ep)
+    for ax in (ax_n, ax_j):
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(loc="lower right", fontsize=8)
+    ax_n.set_xlim(0, scenario.duration_s / 60)
+    ax_n.set_ylim(0, scenario.road.length_m / 1000)
+    ax_n.set_ylabel("position [km]")
+    return fig
+
+
+def _first_crossing(traj: pd.DataFrame, vehicle: str, x_m: float) -> float | None:
+    """The first sampled time ``vehicle`` is at or beyond ``x_m``, or None."""
+    a = traj[(traj["vehicle"] == vehicle) & (traj["pos_m"] >= x_m)]
+    return float(a["t_s"].min()) if len(a) else None
+
+
 def _draw_speed_segments(
-    fig: Figure, ax: Axes, traj: pd.DataFrame, every_nth_vehicle: int, norm: Normalize
+    fig: Figure,
+    ax: Axes,
+    traj: pd.DataFrame,
+    every_nth_vehicle: int,
+    norm: Normalize,
+    colorbar: bool = True,
 ) -> None:
     """Every vehicle's track as line segments coloured by their mean speed, with a colour bar."""
     df = traj.sort_values(["vehicle", "t_s"], kind="stable")
@@ -94,8 +158,9 @@ def _draw_speed_segments(
     lc = LineCollection(segs, cmap=SPEED_CMAP, norm=norm, linewidths=0.4)
     lc.set_array((v[:-1][same] + v[1:][same]) / 2)
     ax.add_collection(lc)
-    cb = fig.colorbar(lc, ax=ax, pad=0.01)
-    cb.set_label("speed [m/s]")
+    if colorbar:
+        cb = fig.colorbar(lc, ax=ax, pad=0.01)
+        cb.set_label("speed [m/s]")
 
 
 def _draw_sag_and_loops(ax: Axes, scenario: Scenario, loop_pos_m: np.ndarray | None) -> None:
@@ -246,51 +311,4 @@ def parameter_estimates(
     axes[0].legend(loc="best", fontsize=8)
     axes[-1].set_xlabel("time [min]")
     fig.suptitle(f"{scenario.name}: FD parameter estimates ({scenario.estimation.method})")
-    return fig
-
-
-def sensitivity_chart(summary: pd.DataFrame, threshold_s: float = -6.0) -> Figure:
-    """ΔATT over the grid of initial v_fr × ρ_cr,sag, without and with DA (one row per ρ_cr,nor).
-
-    Each cell shows ΔATT [s/veh] and the outcome's initial (P proper, U under, O over); red
-    text marks a significant deterioration (ΔATT below ``threshold_s``).
-    """
-    cols = ["v_fr_ini_mps", "rho_cr_nor_ini_veh_km", "rho_cr_sag_ini_veh_km"]
-    rows = summary.dropna(subset=cols)
-    v_levels = sorted(rows[cols[0]].unique())
-    nor_levels = sorted(rows[cols[1]].unique())
-    sag_levels = sorted(rows[cols[2]].unique())
-    fig = Figure(figsize=(9, 3.2 * len(nor_levels) + 0.6), layout="constrained")
-    axes = np.atleast_2d(fig.subplots(len(nor_levels), 2, squeeze=False))
-    finite = rows["delta_att_s"].dropna().astype(float)
-    lim = max(abs(float(finite.min())), abs(float(finite.max())), 1.0) if len(finite) else 1.0
-    norm = Normalize(-lim, lim)
-    image = None
-    for r, nor in enumerate(nor_levels):
-        for k, da in enumerate((False, True)):
-            ax: Axes = axes[r, k]
-            grid = np.full((len(sag_levels), len(v_levels)), np.nan)
-            sub = rows[(rows[cols[1]] == nor) & (rows["da"] == da)]
-            for row in sub.itertuples():
-                i = sag_levels.index(getattr(row, cols[2]))
-                j = v_levels.index(getattr(row, cols[0]))
-                value = row.delta_att_s
-                grid[i, j] = np.nan if value is None else float(value)
-                outcome = str(row.outcome)[:1].upper() if isinstance(row.outcome, str) else "?"
-                text = "n/a" if not np.isfinite(grid[i, j]) else f"{grid[i, j]:.1f}"
-                bad = np.isfinite(grid[i, j]) and grid[i, j] < threshold_s
-                ax.text(j, i, f"{text}\n{outcome}", ha="center", va="center", fontsize=9,
-                        color="#c00000" if bad else "k",
-                        weight="bold" if bad else "normal")  # fmt: skip
-            image = ax.imshow(
-                grid, cmap=DELTA_CMAP, norm=norm, origin="lower", aspect="auto", alpha=0.55
-            )
-            ax.set_xticks(range(len(v_levels)), [f"{v:g}" for v in v_levels])
-            ax.set_yticks(range(len(sag_levels)), [f"{s:g}" for s in sag_levels])
-            ax.set_xlabel("initial v_fr [m/s]")
-            ax.set_ylabel("initial ρ_cr,sag [veh/km]")
-            ax.set_title(f"{'with' if da else 'without'} DA, initial ρ_cr,nor = {nor:g} veh/km")
-    if image is not None:
-        fig.colorbar(image, ax=axes, label="ΔATT [s/veh] (positive: JAD helped)")
-    fig.suptitle("Sensitivity to the initial parameters (P proper, U under, O over)")
     return fig

@@ -8,12 +8,12 @@ from typing import TYPE_CHECKING
 
 import pandas as pd
 
-from jadsumo.analysis.benefits import benefits_chart
+from jadsumo.analysis.benefits import benefits_chart, sensitivity_chart
 from jadsumo.analysis.plots import (
     density_comparison,
+    jad_and_twin,
     loop_speed_heatmap,
     parameter_estimates,
-    sensitivity_chart,
     time_space_diagram,
 )
 from jadsumo.experiments.executors import Result
@@ -58,6 +58,8 @@ def run_figures(run_dir: Path) -> dict[str, Figure]:
         ),
         "loop_speeds.png": loop_speed_heatmap(det, scenario),
     }
+    if twin is not None and "is_abv" in traj:  # a JAD run: beside its twin
+        figures["jad_and_twin.png"] = jad_and_twin(traj, twin, scenario, pred)
     if (run_dir / "estimates.parquet").is_file() and (run_dir / "parameters.parquet").is_file():
         est = read_table(run_dir / "estimates.parquet")
         par = read_table(run_dir / "parameters.parquet")

@@ -94,3 +94,25 @@ def test_the_oracles_first_abv_steers_for_the_twins_end_time(tmp_path: Path) -> 
     nxt = travel[travel.depart_s > m["abv_dispatch_s"]].sort_values("depart_s").iloc[0]
     delay = t_true - m["abv_dispatch_s"] - s.jad.p_ep_m / s.driver.v_des_mps
     assert nxt.vehicle == m["abv_vehicle"] and delay >= s.jad.trigger_delay_s - 1.0
+
+
+def test_the_figure_shows_every_abv_beside_the_twin(seq_run: Path) -> None:
+    from jadsumo.analysis.plots import jad_and_twin
+    from jadsumo.experiments.report import run_figures
+
+    m = json.loads((seq_run / "metrics.json").read_text())
+    s = load_scenario(seq_run / "scenario.toml")
+    traj = pd.read_parquet(seq_run / "trajectories.parquet")
+    twin = pd.read_parquet(seq_run / "twin" / "trajectories.parquet")
+    pred = pd.read_parquet(seq_run / "predictions.parquet")
+    fig = jad_and_twin(traj, twin, s, pred, every_nth_vehicle=5)
+    ax_n, ax_j = fig.axes[:2]
+    for ax in (ax_n, ax_j):  # one track per AbV on each side, the same vehicles
+        tracks = [ln.get_gid() for ln in ax.get_lines() if str(ln.get_gid()).startswith("abv")]
+        assert tracks == [f"abv-{k}" for k in range(1, m["n_abvs"] + 1)]
+    ends = [ln for ln in ax_n.get_lines() if ln.get_label().startswith("true end point")]
+    assert len(ends) == 1 and len(ends[0].get_xdata()) == m["n_abvs"]  # type: ignore[arg-type]
+    want = sorted(a["t_ep_true_s"] for a in m["abvs"])
+    got = sorted(60.0 * np.asarray(ends[0].get_xdata(), dtype=float))
+    assert np.allclose(got, want, atol=s.output.trajectory_period_s)
+    assert "jad_and_twin.png" in run_figures(seq_run)
