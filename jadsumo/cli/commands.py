@@ -171,7 +171,9 @@ def cmd_paper(args: argparse.Namespace) -> int:
     sens_seeds = None
     if args.sensitivity_seeds is not None:
         sens_seeds = parse_seeds(args.sensitivity_seeds, MAX_RUNS, "--sensitivity-seeds")
-    p = paper_plan(args.sensitivity, robustness, tuple(args.overrides), seeds, sens_seeds)
+    p = paper_plan(
+        args.sensitivity, robustness, tuple(args.overrides), seeds, sens_seeds, args.sequential
+    )
     out: Path = args.out
     if args.dry_run:
         return _dry_run(p, out)

@@ -215,6 +215,12 @@ def _add_paper(sub: argparse._SubParsersAction[_Parser]) -> None:
         action="store_true",
         help="skip the robustness runs (loop noise, loop faults, rain; 17 runs)",
     )
+    p.add_argument(
+        "--sequential",
+        action="store_true",
+        help="also run sequential JAD (paper-seq-noda, -da, -oracle) at every seed of --seeds "
+        "and add its section to RESULTS.md (4 more runs per seed: the oracle runs its own twin)",
+    )
     _add_scenario_args(p, positional=False)
 
 

@@ -107,10 +107,11 @@ def _outcome_claim(by: BySeed, text: str, case: str, want: str, extra: str, col:
     outcomes = by.get(case, "outcome")
     flags = [o == want for o in outcomes]
     iv = mean_interval(by.get(case, col))
-    return share_claim(text, flags, f"outcomes {count_outcomes(outcomes)}; {extra} {_f(iv)}")
+    return share_claim(text, flags, f"outcomes {count_outcomes(outcomes)}; {extra} {fmt(iv)}")
 
 
-def _f(iv: Interval, unit: str = " s") -> str:
+def fmt(iv: Interval, unit: str = " s") -> str:
+    """An interval for a table cell (:func:`format_interval`, seconds by default)."""
     return format_interval(iv, unit)
 
 
@@ -135,14 +136,14 @@ def paper_claims(named: pd.DataFrame) -> list[Claim]:
         share_claim("With DA, UE and OE both end proper", ue_oe,
                     f"UE with DA: {count_outcomes(by.get('paper-ue-da', 'outcome'))}; OE with "
                     f"DA: {count_outcomes(by.get('paper-oe-da', 'outcome'))}"),
-        _interval_claim(
+        interval_claim(
             f"Without DA, control failures can deteriorate traffic significantly "
             f"(ΔATT < {bound:g} s)",
             f"some no-DA case's ΔATT interval lies below {bound:g} s",
             any(beyond(att[c], bound, above=False) for c in noda),
             [att[c] for c in noda], _att_list(by, noda, lambda x: x < bound, f"below {bound:g} s"),
         ),
-        _interval_claim(
+        interval_claim(
             "With DA, no significant deterioration",
             f"every DA case's ΔATT interval lies above {bound:g} s",
             bool(da) and all(beyond(att[c], bound, above=True) for c in da),
@@ -151,7 +152,7 @@ def paper_claims(named: pd.DataFrame) -> list[Claim]:
         _outcome_claim(by, "Proper JAD without DA (27.0 / 23.0 / 18.0) is proper (paper Fig. "
                        "5(a)-ii)", "paper-proper-noda", "proper", "arrival error",
                        "arrival_error_s"),
-        _interval_claim(
+        interval_claim(
             "Proper JAD reduces travel time (ΔATT > 0)",
             "the ΔATT interval of proper with DA lies above 0",
             beyond(att.get("paper-proper-da", mean_interval([])), 0.0, above=True),
@@ -167,7 +168,7 @@ def _cases(summary: pd.DataFrame) -> list[str]:
     return list(dict.fromkeys(summary["base_case"]))
 
 
-def _interval_claim(text: str, rule: str, holds: bool, ivs: list[Interval], numbers: str) -> Claim:
+def interval_claim(text: str, rule: str, holds: bool, ivs: list[Interval], numbers: str) -> Claim:
     one = any(iv.n == 1 for iv in ivs)
     return Claim(text, f"95 % interval over seeds: {rule}", holds, numbers, one_seed=one)
 
@@ -178,7 +179,7 @@ def _att_list(by: BySeed, cases: list[str], ok: Callable[[float], bool], what: s
     for c in cases:
         vals = by.get(c, "delta_att_s")
         k = sum(1 for v in vals if v is not None and ok(float(v)))
-        parts.append(f"{c}: ΔATT {_f(mean_interval(vals))}, {what} on {k} of {len(vals)} seeds")
+        parts.append(f"{c}: ΔATT {fmt(mean_interval(vals))}, {what} on {k} of {len(vals)} seeds")
     return "; ".join(parts)
 
 
@@ -192,8 +193,8 @@ def _paired_claim(by: BySeed) -> Claim:
         ivs.append(iv)
         k = sum(1 for x, y in zip(a, b, strict=True) if x is not None and y is not None and x > y)
         holds = holds and beyond(iv, 0.0, above=True)
-        parts.append(f"{setting.upper()}: {_f(iv)}, DA better on {k} of {len(a)} seeds")
-    return _interval_claim(
+        parts.append(f"{setting.upper()}: {fmt(iv)}, DA better on {k} of {len(a)} seeds")
+    return interval_claim(
         "With DA, JAD helps more than without DA (ΔATT with DA − without, paired by seed)",
         "the paired difference's interval lies above 0 for proper, UE and OE",
         holds, ivs, "; ".join(parts),

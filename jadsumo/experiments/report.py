@@ -22,6 +22,7 @@ from jadsumo.experiments.paper import (
     PAPER_SEEDS,
     SENSITIVITY,
     SENSITIVITY_SEED_COUNT,
+    Case,
     paper_cases,
     paper_summary,
     replicate,
@@ -31,6 +32,7 @@ from jadsumo.experiments.paper import (
 )
 from jadsumo.experiments.robustness import robustness_cases, robustness_markdown, robustness_summary
 from jadsumo.experiments.run import check_detectors_match
+from jadsumo.experiments.sequential import SEQUENTIAL_CASES, sequential_markdown
 from jadsumo.experiments.sweep import summarise, write_summary
 from jadsumo.rundir import read_metrics, read_table, save_figure, write_atomic
 from jadsumo.scenario.loading import load_scenario
@@ -76,8 +78,11 @@ def paper_plan(
     overrides: tuple[str, ...],
     seeds: tuple[int, ...] = PAPER_SEEDS,
     sensitivity_seeds: tuple[int, ...] | None = None,
+    sequential: bool = False,
 ) -> Plan:
-    """The paper set: its named cases at every seed of ``seeds``, the sensitivity grid at
+    """The paper set: its named cases (and, with ``sequential``, the sequential cases of
+    :data:`~jadsumo.experiments.sequential.SEQUENTIAL_CASES`) at every seed of ``seeds``, the
+    sensitivity grid at
     ``sensitivity`` and (if ``robustness``) the robustness set at every seed of
     ``sensitivity_seeds`` (default: the first :data:`SENSITIVITY_SEED_COUNT` of ``seeds``),
     every case validated (raises on bad overrides, a ``seed=`` override, or more than
@@ -89,7 +94,7 @@ def paper_plan(
         )
     sens_seeds = seeds[:SENSITIVITY_SEED_COUNT] if sensitivity_seeds is None else sensitivity_seeds
     extra = sensitivity_cases(sensitivity) + (robustness_cases() if robustness else [])
-    named = paper_cases()
+    named = paper_cases() + ([Case(c, c) for c in SEQUENTIAL_CASES] if sequential else [])
     total = len(named) * len(seeds) + len(extra) * len(sens_seeds)
     if total > MAX_RUNS:
         raise SweepError(
@@ -119,6 +124,25 @@ def _fig5(out: Path, p: Plan, named: pd.DataFrame) -> None:
         save_figure(fig, out / f"fig5_{row.base_case}.png", 120)
 
 
+def _jad_and_twin(out: Path, p: Plan, seq: pd.DataFrame) -> None:
+    """Each sequential case at the first seed beside its twin (``fig_<case>.png``)."""
+    if seq.empty:
+        return
+    first = int(seq["seed"].iloc[0])
+    for row in seq[seq["seed"] == first].itertuples():
+        run = out / str(row.case)
+        twin = run / "twin" if str(row.case) not in p.twin_of else out / p.twin_of[str(row.case)]
+        if not (run / "metrics.json").is_file() or not (twin / "metrics.json").is_file():
+            continue
+        fig = jad_and_twin(
+            pd.read_parquet(run / "trajectories.parquet"),
+            pd.read_parquet(twin / "trajectories.parquet"),
+            load_scenario(run / "scenario.toml"),
+            pd.read_parquet(run / "predictions.parquet"),
+        )
+        save_figure(fig, out / f"fig_{row.base_case}.png", 110)
+
+
 def _over_seeds(rows: pd.DataFrame) -> pd.DataFrame:
     """One row per case: the mean ΔATT over its seeds and its most frequent outcome."""
 
@@ -139,8 +163,10 @@ def write_paper_report(
     path of ``RESULTS.md``."""
     summary = paper_summary(summarise(out, p, runs))
     write_summary(out, summary, runs)
-    named = summary[summary["base_case"].str.startswith("paper-")]
+    seq = summary[summary["base_case"].isin(SEQUENTIAL_CASES)]
+    named = summary[summary["base_case"].str.startswith("paper-") & ~summary.index.isin(seq.index)]
     _fig5(out, p, named)
+    _jad_and_twin(out, p, seq)
     save_figure(benefits_chart(named), out / "fig6_benefits.png", 150)
     sens = summary[summary["base_case"].str.startswith("sens-")]
     if len(sens):
@@ -149,9 +175,11 @@ def write_paper_report(
         on_grid = _over_seeds(rows[rows["rho_cr_nor_ini_veh_km"].isin(levels)])
         save_figure(sensitivity_chart(on_grid), out / "fig_sensitivity.png", 130)
     sections: tuple[str, ...] = ()
+    if len(seq):
+        sections += (sequential_markdown(seq),)
     if robustness:
-        sections = (robustness_markdown(robustness_summary(summary)),)
-    text = results_markdown(summary, runs, sections)
+        sections += (robustness_markdown(robustness_summary(summary)),)
+    text = results_markdown(summary[~summary.index.isin(seq.index)], runs, sections)
     write_atomic(out / "RESULTS.md", text.encode("utf-8"))
     return out / "RESULTS.md"
 

@@ -75,6 +75,14 @@ JAD_METRICS = (
     "delta_delay_total_veh_h",
     "abv_travel_time_nj_s",
     "abv_stops_nj",
+    "delay_j_veh_h",
+    "delay_nj_veh_h",
+    "delay_reduction_pct",
+    "n_abvs",
+    "n_abv_proper",
+    "n_abv_under",
+    "n_abv_over",
+    "n_abv_no_jam",
 )
 
 
