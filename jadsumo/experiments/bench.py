@@ -1,6 +1,7 @@
 """``jadsumo bench``: the truth generator against plain SUMO on the same traffic, side by side.
 
-For every truth step the same network, routes (same demand, seed and horizon) are run
+For every truth step the same network, routes (same demand, seed and horizon) are run, each
+row with the vType of its own SUMO step (``stepping``, :func:`jadsumo.sim.network.vtype_xml`)
 
 * (a) ``plain``: the ``sumo`` binary at that step, SUMO's own IDM drives every vehicle
   (``stepping`` = step, so one IDM iteration per step); loops as in a run;
@@ -121,20 +122,23 @@ def bench_step(
         if sub is not None:  # plain SUMO as in the bench at that step (idmStepping = its step)
             at = full.replace({"driver.step_s": sumo_step_s})
             plain_sub = sumo_command(at, *_paths(build_network(at, Path(tmp) / "sumo-step")))
-        runs: list[tuple[str, Scenario]] = [("jadsumo", scen)]
+        # each jadsumo row on the network of its own scenario: the vType's ``stepping`` is
+        # SUMO's step, so the sub-stepped row's SUMO IDM iterates once per SUMO step as in a run
+        files_sub = build_network(sub, Path(tmp) / "sub-stepped") if sub is not None else files
+        runs: list[tuple[str, Scenario, Any]] = [("jadsumo", scen, files_sub)]
         if sub is None or full_step:
-            runs.append(("idm", full.replace({"driver.model": "idm"})))
+            runs.append(("idm", full.replace({"driver.model": "idm"}), files))
         if sub is not None and full_step:
-            runs.append(("jadsumo_full_step", full))
-        for _, s in runs:  # untimed: numba's first calls (its cache load) and SUMO's start
+            runs.append(("jadsumo_full_step", full, files))
+        for _, s, f in runs:  # untimed: numba's first calls (its cache load) and SUMO's start
             warm = s.replace({"duration_s": s.detectors.period_s})
-            simulate(warm, files, sumo_command(warm, *_paths(files)), progress=False)
+            simulate(warm, f, sumo_command(warm, *_paths(f)), progress=False)
         rows: dict[str, list[tuple[float, float]]] = {"plain": []}
         timings: dict[str, list[tuple[float, dict]]] = {}
         for _ in range(repeat):
             rows["plain"].append((_plain_sumo(command), np.nan))
-            for key, s in runs:
-                wall, vs, tm = _harness(s, files, sumo_command(s, *_paths(files)))
+            for key, s, f in runs:
+                wall, vs, tm = _harness(s, f, sumo_command(s, *_paths(f)))
                 rows.setdefault(key, []).append((wall, vs))
                 timings.setdefault(key, []).append((wall, tm))
             if plain_sub is not None:

@@ -86,6 +86,26 @@ def test_bench_json_without_the_full_step_runs(capsys: pytest.CaptureFixture[str
     assert report["ratio_median_sumo_step"] == r["ratio_sumo_step"]["median"]
 
 
+def test_every_jadsumo_row_runs_on_its_own_network(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The vType's ``stepping`` is SUMO's step of the row's scenario: the sub-stepped row's
+    SUMO IDM iterates once per SUMO step (0.1 s), as in a run, not once per truth step."""
+    from jadsumo.experiments import bench
+
+    seen: list[tuple[float, str]] = []
+    harness = bench._harness
+
+    def checked(scenario: Any, files: Any, command: list[str]) -> Any:
+        text = files.routes.read_text(encoding="utf-8")
+        seen.append((scenario.sumo_step_s, text))
+        return harness(scenario, files, command)
+
+    monkeypatch.setattr(bench, "_harness", checked)
+    bench.bench_step(load_scenario("default"), 0.01, 60.0, 1, full_step=True)
+    assert sorted(s for s, _ in seen) == [0.01, 0.01, 0.1]  # IDM law, full-step, sub-stepped
+    for step, text in seen:
+        assert f'stepping="{step:g}"' in text and text.count("stepping=") == 1
+
+
 @pytest.mark.parametrize(
     "extra, message",
     [
