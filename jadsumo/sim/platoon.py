@@ -30,6 +30,17 @@ class Platoon:
     def drop_front(self, arrived: tuple[str, ...]) -> dict[str, float]:
         """Remove the arrived vehicles; returns their accumulated fuel [ml]."""
         gone = set(arrived)  # on one lane always the front vehicles; not assumed here
+        m = len(gone)
+        if set(self.ids[:m]) == gone:  # the front m: slices, the same result as the masks
+            fuel = {v: float(f) for v, f in zip(self.ids[:m], self.fuel[:m].tolist(), strict=True)}
+            del self.ids[:m]
+            self.pos, self.v, self.gc, self.accel, self.fuel, self.sumo_pos, self.v_sumo = (
+                a[m:].copy()
+                for a in (self.pos, self.v, self.gc, self.accel, self.fuel, self.sumo_pos,
+                          self.v_sumo)
+            )  # fmt: skip
+            self.n_fresh = min(self.n_fresh, len(self.ids))
+            return fuel
         keep = np.array([i not in gone for i in self.ids])
         fuel = {v: float(f) for v, f, kp in zip(self.ids, self.fuel, keep, strict=True) if not kp}
         self.ids = [i for i in self.ids if i not in gone]

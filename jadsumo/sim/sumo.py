@@ -12,7 +12,8 @@ from __future__ import annotations
 
 import os
 import subprocess
-from collections.abc import Sequence
+from collections import deque
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from types import TracebackType
 from typing import Any
@@ -120,6 +121,23 @@ class SumoSession:
         else:
             import libsumo as api
         self.api: Any = api
+        # the hot-path calls: libsumo's compiled functions themselves where it has them (its
+        # Python methods only forward to them), TraCI's methods otherwise
+        raw = getattr(api, "_libsumo", None)
+        # libsumo's simulationStep is its C step plus TraCI's step listeners (jadsumo has none)
+        self._step: Callable[[float], object] = getattr(raw, "simulation_step", api.simulationStep)
+        self._set_speed: Callable[[str, float], None] = getattr(
+            raw, "vehicle_setSpeed", api.vehicle.setSpeed
+        )
+        self._set_speed_mode: Callable[[str, int], None] = getattr(
+            raw, "vehicle_setSpeedMode", api.vehicle.setSpeedMode
+        )
+        self._get_lane_pos: Callable[[str], float] = getattr(
+            raw, "vehicle_getLanePosition", api.vehicle.getLanePosition
+        )
+        self._get_speed: Callable[[str], float] = getattr(
+            raw, "vehicle_getSpeed", api.vehicle.getSpeed
+        )
         self._last_time = 0.0  # SUMO's clock, kept here too so errors can name the time
         self._dt = 0.0
 
@@ -160,7 +178,7 @@ class SumoSession:
     def step(self) -> None:
         """Advance SUMO by one step."""
         try:
-            self.api.simulationStep()
+            self._step(0.0)
         except Exception as exc:
             raise _wrap(f"stepping at t = {self._last_time:.2f} s", exc) from None
         self._last_time += self._dt
@@ -186,34 +204,31 @@ class SumoSession:
         return int(self.api.simulation.getMinExpectedNumber()) - int(self.api.vehicle.getIDCount())
 
     def lane_positions(self, ids: Sequence[str]) -> FloatArray:
-        get = self.api.vehicle.getLanePosition
         try:
-            return np.fromiter((get(v) for v in ids), dtype=float, count=len(ids))
+            return np.fromiter(map(self._get_lane_pos, ids), dtype=float, count=len(ids))
         except Exception as exc:
             raise _wrap("reading vehicle positions", exc) from None
 
     def speeds(self, ids: Sequence[str]) -> FloatArray:
-        get = self.api.vehicle.getSpeed
         try:
-            return np.fromiter((get(v) for v in ids), dtype=float, count=len(ids))
+            return np.fromiter(map(self._get_speed, ids), dtype=float, count=len(ids))
         except Exception as exc:
             raise _wrap("reading vehicle speeds", exc) from None
 
     def take_control(self, ids: Sequence[str]) -> None:
         """Switch SUMO's own checks off for these vehicles (speed mode 32)."""
-        mode = self.api.vehicle.setSpeedMode
         try:
-            for v in ids:
-                mode(v, EXTERNAL_SPEED_MODE)
+            deque(map(self._set_speed_mode, ids, [EXTERNAL_SPEED_MODE] * len(ids)), maxlen=0)
         except Exception as exc:
             raise _wrap("setting the speed mode", exc) from None
 
     def set_speeds(self, ids: Sequence[str], idx: NDArray[np.intp], v: FloatArray) -> None:
-        """``setSpeed(ids[i], v[i])`` for i in ``idx`` (the vehicles whose speed changed)."""
-        set_speed = self.api.vehicle.setSpeed
+        """``setSpeed(ids[i], v[i])`` for i in ``idx`` (the vehicles whose speed changed), in
+        that order; one C-level ``map`` over the calls, no Python loop."""
         try:
-            for i, vi in zip(idx.tolist(), v[idx].tolist(), strict=True):
-                set_speed(ids[i], vi)
+            deque(
+                map(self._set_speed, map(ids.__getitem__, idx.tolist()), v[idx].tolist()), maxlen=0
+            )
         except Exception as exc:
             raise _wrap("setting vehicle speeds", exc) from None
 

@@ -18,6 +18,37 @@ def _platoon() -> Platoon:
     return p
 
 
+def _filled(n: int) -> Platoon:
+    p = Platoon()
+    ids = tuple(f"v{k}" for k in range(n))
+    p.append(ids, np.linspace(900.0, 100.0, n), np.linspace(20.0, 25.0, n), np.full(n, 0.01))
+    rng = np.random.default_rng(7)
+    for name in ("accel", "fuel", "sumo_pos", "v_sumo"):
+        setattr(p, name, rng.random(n))
+    p.n_fresh = 2
+    return p
+
+
+@pytest.mark.parametrize("arrived", [("v0",), ("v1", "v0"), ("v0", "v1", "v2", "v3", "v4")])
+def test_dropping_the_front_vehicles_equals_the_general_removal(arrived: tuple[str, ...]) -> None:
+    """The front's fast path (slices) gives what the masks give for any arrival set."""
+    fast, slow = _filled(5), _filled(5)
+    fuel_fast = fast.drop_front(arrived)
+    keep = np.array([i not in arrived for i in slow.ids])
+    want = {v: float(f) for v, f, k in zip(slow.ids, slow.fuel, keep, strict=True) if not k}
+    assert fuel_fast == want and list(fuel_fast) == list(want)
+    assert fast.ids == [i for i in slow.ids if i not in arrived]
+    for name in ("pos", "v", "gc", "accel", "fuel", "sumo_pos", "v_sumo"):
+        np.testing.assert_array_equal(getattr(fast, name), getattr(slow, name)[keep])
+    assert fast.n_fresh == min(2, len(fast.ids))
+
+
+def test_dropping_vehicles_not_at_the_front() -> None:
+    p = _filled(4)
+    fuel = p.drop_front(("v2",))
+    assert p.ids == ["v0", "v1", "v3"] and list(fuel) == ["v2"] and p.pos.size == 3
+
+
 def test_round_off_passes_and_is_reported() -> None:
     p = _platoon()
     err, err_v = sync_errors(p, p.pos + np.array([0.0, 1e-12, 0.0]), p.v.copy(), 60.0)
