@@ -3,8 +3,9 @@
 Both backends run the same worker, :func:`run_one`, on the same :class:`Run` objects (a name and
 a resolved, validated :class:`~jadsumo.scenario.schema.Scenario`), so they give the same results.
 
-* ``local``: one fresh ``spawn`` process per run (libsumo is one simulation per process), at most
-  ``jobs`` at a time. A worker that dies (killed, out of memory) fails only its own run.
+* ``local``: one fresh process per run (libsumo is one simulation per process), at most ``jobs``
+  at a time, forked from a server that imported a run's modules once (``start_method.py``). A
+  worker that dies (killed, out of memory) fails only its own run.
 * ``ray``: one Ray task per run with one CPU and ``max_calls=1`` (a fresh worker process per
   run), on an existing cluster (``address``) or a local one started for the sweep.
 
@@ -17,7 +18,6 @@ raises :class:`KeyboardInterrupt` to the caller.
 from __future__ import annotations
 
 import math
-import multiprocessing as mp
 import os
 import shutil
 import signal
@@ -32,6 +32,7 @@ from typing import Any, Protocol
 
 from tqdm import tqdm
 
+from jadsumo.experiments.start_method import worker_context
 from jadsumo.scenario.schema import Scenario
 
 BACKENDS = ("local", "ray")
@@ -160,7 +161,7 @@ def _timed_out(run: Run, timeout_s: float) -> Result:
 
 @dataclass
 class LocalExecutor:
-    """One fresh ``spawn`` process per run, at most ``jobs`` at a time; a run still going after
+    """One fresh process per run, at most ``jobs`` at a time; a run still going after
     ``run_timeout_s`` [s] is stopped and fails alone (None: no limit)."""
 
     jobs: int = 2
@@ -169,7 +170,7 @@ class LocalExecutor:
 
     def map(self, runs: list[Run], out_dir: Path, progress: bool = True) -> list[Result]:
         out_dir.mkdir(parents=True, exist_ok=True)
-        ctx = mp.get_context("spawn")
+        ctx = worker_context()
         pending = list(reversed(runs))
         running: dict[int, tuple[Any, Connection, Run]] = {}
         started: dict[int, float] = {}
