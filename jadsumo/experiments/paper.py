@@ -249,18 +249,23 @@ def _per_seed(summary: pd.DataFrame) -> str:
 
 
 def results_markdown(
-    summary: pd.DataFrame, runs: list[dict[str, Any]], sections: tuple[str, ...] = ()
+    summary: pd.DataFrame,
+    runs: list[dict[str, Any]],
+    sections: tuple[str, ...] = (),
+    robust: bool | None = None,
 ) -> str:
     """RESULTS.md: which of the paper's claims hold on this truth over seeds, with the numbers.
 
     ``summary`` is :func:`paper_summary`'s table (named cases ``paper-*`` and sensitivity rows
     ``sens-*``, with ``base_case`` and ``seed``); ``sections`` are further Markdown sections
-    appended (e.g. robustness).
+    appended (e.g. sequential JAD, robustness); ``robust`` says whether the robustness set
+    ran (default: whether there are sections).
     """
     sens = summary[summary["base_case"].str.startswith("sens-")]
     named = summary[summary["base_case"].str.startswith("paper-")]
     claims = paper_claims(named) + (sensitivity_claims(sens) if len(sens) else [])
-    lines = [*_RESULTS_INTRO, *_seeds_note(named, sens, bool(sections)), ""]
+    robust = bool(sections) if robust is None else robust
+    lines = [*_RESULTS_INTRO, *_seeds_note(named, sens, robust), ""]
     lines += ["| claim of the paper | rule | holds here | numbers |", "|---|---|---|---|"]
     lines += [f"| {c.text} | {c.rule} | {c.verdict()} | {c.numbers} |" for c in claims]
     lines += ["", "## The paper's cases", "", "Outcomes over seeds:", "", outcome_table(named)]

@@ -179,7 +179,7 @@ def write_paper_report(
         sections += (sequential_markdown(seq),)
     if robustness:
         sections += (robustness_markdown(robustness_summary(summary)),)
-    text = results_markdown(summary[~summary.index.isin(seq.index)], runs, sections)
+    text = results_markdown(summary[~summary.index.isin(seq.index)], runs, sections, robustness)
     write_atomic(out / "RESULTS.md", text.encode("utf-8"))
     return out / "RESULTS.md"
 

@@ -95,6 +95,15 @@ def test_one_seed_has_no_interval_and_says_so() -> None:
     assert "none of these seeds is one of them" in md and "**Tuning seeds:**" not in md
 
 
+def test_the_seeds_note_names_the_robustness_set_only_when_it_ran() -> None:
+    s = summary([101, 102])
+    sens = s.assign(base_case="sens-x", case=s["case"] + "-sens")
+    both = pd.concat([s, sens], ignore_index=True)
+    # a sequential section alone is not the robustness set
+    assert "robustness" not in results_markdown(both, [], ("## Sequential JAD",), robust=False)
+    assert "and the robustness set on" in results_markdown(both, [], ("## R",), robust=True)
+
+
 def test_outcome_table_and_per_seed_table() -> None:
     s = summary([101, 102, 103], {("ue-noda", 102): "no-jam", ("oe-da", 103): "weird"})
     table = outcome_table(s)
