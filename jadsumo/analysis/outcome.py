@@ -15,6 +15,7 @@ from numpy.typing import ArrayLike
 from jadsumo.analysis.travel import abv_vehicles
 from jadsumo.analysis.twin import twin_comparison
 from jadsumo.control.forecast import JAM_SPEED_MPS
+from jadsumo.control.oracle import crossing_time
 from jadsumo.rundir import read_table
 from jadsumo.scenario.schema import Scenario
 
@@ -127,16 +128,11 @@ def classify_outcome(
     return "proper"
 
 
-def _crossing_time(traj: pd.DataFrame, vehicle: str, x: float) -> float | None:
-    """When ``vehicle``'s front reaches chainage x (linear between samples), or None."""
+def vehicle_crossing(traj: pd.DataFrame, vehicle: str, x: float) -> float | None:
+    """When ``vehicle``'s front reaches chainage x in a trajectory table (linear between
+    samples, :func:`jadsumo.control.oracle.crossing_time`), or None."""
     tr = traj[traj["vehicle"] == vehicle].sort_values("t_s")
-    p = tr["pos_m"].to_numpy()
-    t = tr["t_s"].to_numpy()
-    hit = np.flatnonzero((p[:-1] < x) & (p[1:] >= x))
-    if hit.size == 0:
-        return None
-    i = int(hit[0])
-    return float(t[i] + (x - p[i]) / (p[i + 1] - p[i]) * (t[i + 1] - t[i]))
+    return crossing_time(tr["t_s"].to_numpy(), tr["pos_m"].to_numpy(), x)
 
 
 def _min_speed(traj: pd.DataFrame, vehicle: str, lo_m: float, hi_m: float) -> float | None:
@@ -249,8 +245,8 @@ def abv_result(
     predictions ``pred`` and control records ``abv``; the twin's same vehicle gives the true
     end time."""
     j = scenario.jad
-    t_true = _crossing_time(traj_n, vid, j.p_ep_m)
-    t_arr = _crossing_time(traj_j, vid, j.p_ep_m)
+    t_true = vehicle_crossing(traj_n, vid, j.p_ep_m)
+    t_arr = vehicle_crossing(traj_j, vid, j.p_ep_m)
     v_min = _min_speed(traj_j, vid, j.p_jst_m, j.p_ep_m)
     v_min_nj = _min_speed(traj_n, vid, j.p_jst_m, j.p_ep_m)
     before = pred[(pred["t_s"] <= (t_arr if t_arr is not None else np.inf))]["t_ep_s"].dropna()

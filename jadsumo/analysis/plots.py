@@ -10,6 +10,7 @@ from matplotlib.collections import LineCollection
 from matplotlib.colors import Normalize
 from matplotlib.figure import Figure
 
+from jadsumo.analysis.outcome import vehicle_crossing
 from jadsumo.analysis.travel import abv_vehicles
 from jadsumo.scenario.schema import Scenario
 from jadsumo.truth.profile import sags
@@ -114,7 +115,7 @@ def jad_and_twin(
         ax.set_title(f"{scenario.name}: {title}", fontsize=10)
         ax.set_xlabel("time [min]")
     p_ep = scenario.jad.p_ep_m
-    ends = [_first_crossing(twin_traj, vid, p_ep) for vid in abvs]
+    ends = [vehicle_crossing(twin_traj, vid, p_ep) for vid in abvs]
     t_true = [t for t in ends if t is not None]
     ax_n.plot(np.asarray(t_true) / 60, np.full(len(t_true), p_ep / 1000), "o", mfc="none",
               color="k", ms=7, label="true end point (twin AbV at p_ep)")  # fmt: skip
@@ -127,12 +128,6 @@ def jad_and_twin(
     ax_n.set_ylim(0, scenario.road.length_m / 1000)
     ax_n.set_ylabel("position [km]")
     return fig
-
-
-def _first_crossing(traj: pd.DataFrame, vehicle: str, x_m: float) -> float | None:
-    """The first sampled time ``vehicle`` is at or beyond ``x_m``, or None."""
-    a = traj[(traj["vehicle"] == vehicle) & (traj["pos_m"] >= x_m)]
-    return float(a["t_s"].min()) if len(a) else None
 
 
 def _draw_speed_segments(

@@ -21,7 +21,17 @@ import pandas as pd
 from jadsumo.control.shadow import ShadowResult
 from jadsumo.numeric import FloatArray
 
-__all__ = ["TwinOracle"]
+__all__ = ["TwinOracle", "crossing_time"]
+
+
+def crossing_time(t_s: FloatArray, pos_m: FloatArray, x_m: float) -> float | None:
+    """When a trajectory sampled at ``t_s`` (ascending) with front positions ``pos_m`` first
+    reaches chainage ``x_m``, linear between the samples; None if it never does."""
+    hit = np.flatnonzero((pos_m[:-1] < x_m) & (pos_m[1:] >= x_m))
+    if hit.size == 0:
+        return None
+    i = int(hit[0])
+    return float(t_s[i] + (x_m - pos_m[i]) / (pos_m[i + 1] - pos_m[i]) * (t_s[i + 1] - t_s[i]))
 
 
 class TwinOracle:
@@ -49,14 +59,7 @@ class TwinOracle:
     def crossing_s(self, vehicle: str, x_m: float) -> float | None:
         """When ``vehicle`` reaches chainage ``x_m`` in the twin (linear between samples)."""
         path = self._paths.get(vehicle)
-        if path is None:
-            return None
-        t, p = path
-        hit = np.flatnonzero((p[:-1] < x_m) & (p[1:] >= x_m))
-        if hit.size == 0:
-            return None
-        i = int(hit[0])
-        return float(t[i] + (x_m - p[i]) / (p[i + 1] - p[i]) * (t[i + 1] - t[i]))
+        return None if path is None else crossing_time(*path, x_m)
 
     def delay_s(self, t_s: float, v_free_mps: float) -> float | None:
         """The twin's delay to p_ep of the next vehicle to enter after ``t_s``: its crossing of
