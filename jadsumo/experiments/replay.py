@@ -58,11 +58,12 @@ def replay(
         scenario = load_scenario(run_dir / "scenario.toml")
     except ScenarioError as exc:
         raise ReplayError(f"RUN_DIR {str(run_dir)!r}: {exc}") from None
-    dt = scenario.driver.step_s
+    dt = scenario.sumo_step_s  # the replay steps SUMO: the run's SUMO step
+    step_name = "sumo.step_s" if scenario.sumo.step_s else "driver.step_s"
     until = scenario.duration_s if t_until is None else t_until
     if not 0.0 < until <= scenario.duration_s or not is_multiple(until, dt):
         raise ReplayError(
-            f"--until {until:g}: must be a multiple of driver.step_s = {dt:g} in "
+            f"--until {until:g}: must be a multiple of {step_name} = {dt:g} in "
             f"(0, duration_s = {scenario.duration_s:g}]"
         )
     if not 0.0 <= t_from < until:

@@ -100,7 +100,7 @@ class Driver:
     length_m: float = 4.0  # vehicle length [m] (turns positions into gaps)
     theta_mps2: float = 9.81  # gradient sensitivity θ [m/s²] (proposed default: gravity)
     lambda_per_s: float = 2e-4  # maximum gradient-compensation rate λ [1/s]
-    step_s: float = 0.1  # the truth step Δt_vt [s]: the co-simulation's clock
+    step_s: float = 0.01  # the truth step Δt_vt [s] (the paper's): the co-simulation's clock
     model: Literal["idm+", "idm"] = "idm+"  # eq. 3 (min form) or IDM (Treiber 2000, sum form)
     # traffic characteristics that change mid-run (e.g. rain): from each time change_at_s[i]
     # on, every driver (the AbV too, whenever it drives by IDM+) uses the desired time headway
@@ -114,9 +114,10 @@ class Driver:
 @dataclass(frozen=True)
 class Sumo:
     """SUMO's step: the truth integrates at ``driver.step_s`` in between (:mod:`jadsumo.sim.clock`).
-    0 (default): ``driver.step_s``, and the section is left out of :meth:`Scenario.to_dict`."""
+    0: ``driver.step_s`` (full-step mode). At the default 0.1 s the section is left out of
+    :meth:`Scenario.to_dict`."""
 
-    step_s: float = 0.0  # Δt_SUMO [s]: a whole multiple of driver.step_s; 0 = driver.step_s
+    step_s: float = 0.1  # Δt_SUMO [s]: a whole multiple of driver.step_s; 0 = driver.step_s
 
 
 @dataclass(frozen=True)

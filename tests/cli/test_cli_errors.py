@@ -4,6 +4,7 @@ nothing written (the working directory is byte-for-byte what it was)."""
 from __future__ import annotations
 
 import os
+import shutil
 import socket
 from pathlib import Path
 
@@ -21,6 +22,12 @@ def _fixture_files(root: Path) -> None:
     (fake / "scenario.toml").write_text('name = "fake"\nduration_s = 600.0\n', encoding="utf-8")
     for name in ("trajectories.parquet", "detectors.parquet", "net/sag.net.xml"):
         (fake / name).write_bytes(b"")
+    full = root / "fake-full-step"  # the same, SUMO stepping at the truth step of 0.1 s
+    shutil.copytree(fake, full)
+    (full / "scenario.toml").write_text(
+        'name = "fake"\nduration_s = 600.0\n[driver]\nstep_s = 0.1\n[sumo]\nstep_s = 0.0\n',
+        encoding="utf-8",
+    )
     broken = root / "broken"
     (broken / "net").mkdir(parents=True)
     (broken / "scenario.toml").write_text("name = \n", encoding="utf-8")
@@ -81,7 +88,7 @@ BAD = [
     (["run", "--set", "seed=-1"], "seed = -1: must be in [0, 2147483647]"),
     (
         ["run", "--set", "output.fcd_period_s=0.05"],
-        "output.fcd_period_s = 0.05: must be 0 (no FCD) or a whole multiple of driver.step_s = 0.1 in (0, duration_s = 7200]",
+        "output.fcd_period_s = 0.05: must be 0 (no FCD) or a whole multiple of sumo.step_s = 0.1 in (0, duration_s = 7200]",
     ),
     (["run", "--set", "road.length_m=-1"], "road.length_m = -1.0: must be in (0, 100000]"),
     (
@@ -102,7 +109,7 @@ BAD = [
     ),
     (
         ["run", "--set", "detectors.period_s=60.05"],
-        "detectors.period_s = 60.05: must be a positive integer multiple of driver.step_s = 0.1",
+        "detectors.period_s = 60.05: must be a positive integer multiple of sumo.step_s = 0.1",
     ),
     (["run", "--set", "ctm.cell_m=20"], "(CFL condition)"),
     (["run", "--out", "a_file"], "--out 'a_file': exists and is not a directory"),
@@ -127,11 +134,15 @@ BAD = [
     (["replay", "broken"], "RUN_DIR 'broken': broken/scenario.toml: malformed TOML"),
     (
         ["replay", "fake", "--until", "99999"],
-        "--until 99999: must be a multiple of driver.step_s = 0.1 in (0, duration_s = 600]",
+        "--until 99999: must be a multiple of sumo.step_s = 0.1 in (0, duration_s = 600]",
+    ),
+    (  # on the truth step of 0.01 s, not on SUMO's: the replay steps SUMO
+        ["replay", "fake", "--until", "100.05"],
+        "--until 100.05: must be a multiple of sumo.step_s = 0.1",
     ),
     (
-        ["replay", "fake", "--until", "100.05"],
-        "--until 100.05: must be a multiple of driver.step_s",
+        ["replay", "fake-full-step", "--until", "100.05"],
+        "--until 100.05: must be a multiple of driver.step_s = 0.1",
     ),
     (
         ["replay", "fake", "--from", "500", "--until", "100"],

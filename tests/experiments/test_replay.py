@@ -97,7 +97,7 @@ def test_replay_without_a_display_exits_2(
     [
         (
             ["--until", "900"],
-            "--until 900: must be a multiple of driver.step_s = 0.1 in (0, duration_s = 600]",
+            "--until 900: must be a multiple of sumo.step_s = 0.1 in (0, duration_s = 600]",
         ),
         (["--until", "100", "--from", "200"], "--from 200: must be in [0, --until = 100)"),
         (["--speed", "0"], "--speed 0: must be > 0"),

@@ -44,18 +44,25 @@ def test_resolved_scenario_round_trips(tmp_path: Path) -> None:
     assert load_scenario(tmp_path / "scenario.toml") == s
 
 
-def test_sumo_step_defaults_to_the_truth_step_and_is_written_only_when_set(
+def test_the_default_step_is_the_papers_and_sumo_step_is_written_only_when_not_default(
     tmp_path: Path,
 ) -> None:
-    """``sumo.step_s`` = 0 is the truth step, and a scenario at that default writes no [sumo]
-    section (existing run directories stay byte-identical); a set one round-trips."""
-    s = load_scenario("default", ["driver.step_s=0.01"])
-    assert s.sumo.step_s == 0.0 and s.sumo_step_s == 0.01
+    """By default the truth integrates at the paper's Δt_vt = 0.01 s between SUMO steps of
+    0.1 s (issue 12), and a scenario at that SUMO step writes no [sumo] section;
+    ``sumo.step_s`` = 0 is the truth step (full-step mode) and round-trips. A scenario.toml
+    written before the change (``driver.step_s = 0.1``, no [sumo]) still steps SUMO at 0.1 s,
+    once per truth step."""
+    s = load_scenario("default")
+    assert (s.driver.step_s, s.sumo.step_s, s.sumo_step_s) == (0.01, 0.1, 0.1)
     assert "sumo" not in s.to_dict()
-    sub = load_scenario("default", ["driver.step_s=0.01", "sumo.step_s=0.1"])
-    assert sub.sumo_step_s == 0.1 and sub.to_dict()["sumo"] == {"step_s": 0.1}
-    write_toml(sub.to_dict(), tmp_path / "scenario.toml")
-    assert load_scenario(tmp_path / "scenario.toml") == sub
+    full = load_scenario("default", ["driver.step_s=0.01", "sumo.step_s=0"])
+    assert full.sumo_step_s == 0.01 and full.to_dict()["sumo"] == {"step_s": 0.0}
+    write_toml(full.to_dict(), tmp_path / "scenario.toml")
+    assert load_scenario(tmp_path / "scenario.toml") == full
+    old = s.to_dict()
+    old["driver"]["step_s"] = 0.1
+    write_toml(old, tmp_path / "old.toml")
+    assert load_scenario(tmp_path / "old.toml").sumo_step_s == 0.1
 
 
 def test_parse_override_values() -> None:
@@ -65,6 +72,9 @@ def test_parse_override_values() -> None:
     assert parse_override("jad.enabled=false") == ("jad.enabled", False)
 
 
+# full-step mode at the old default step: the rules that name driver.step_s (SUMO's step is then
+# the truth step); the default is the paper's 0.01 s in SUMO steps of 0.1 s
+FULL = ["driver.step_s=0.1", "sumo.step_s=0"]
 BAD: list[tuple[list[str], str]] = [
     (["bogus=1"], "bogus: unknown field"),
     (["driver.bogus=1"], "driver.bogus: unknown field"),
@@ -80,8 +90,16 @@ BAD: list[tuple[list[str], str]] = [
     (["name='a b'"], "name = 'a b'"),
     (["duration_s=0"], "duration_s = 0.0: must be in (0, 86400]"),
     (
-        ["duration_s=100.05"],
+        ["duration_s=100.05", *FULL],
         "duration_s = 100.05: must be a positive integer multiple of driver.step_s",
+    ),
+    (
+        ["duration_s=100.05"],
+        "duration_s = 100.05: must be a positive integer multiple of sumo.step_s = 0.1",
+    ),
+    (
+        ["duration_s=100.005"],
+        "duration_s = 100.005: must be a positive integer multiple of driver.step_s = 0.01",
     ),
     (["driver.step_s=-0.1"], "driver.step_s = -0.1: must be in (0, 1]"),
     (["ctm.step_s=0"], "ctm.step_s = 0.0: must be > 0"),  # checked by detectors.period_s first
@@ -93,9 +111,14 @@ BAD: list[tuple[list[str], str]] = [
         "driver.model: 'krauss' is not allowed; choose one of 'idm+', 'idm'",
     ),
     (
-        ["sumo.step_s=0.05"],
+        ["sumo.step_s=0.05", "driver.step_s=0.1"],
         "sumo.step_s = 0.05: must be 0 (= driver.step_s) or a whole multiple of driver.step_s "
         "= 0.1 and of 0.001 s (SUMO's time resolution) in (0, 1]",
+    ),
+    (  # a truth step that does not divide the default SUMO step of 0.1 s needs its own
+        ["driver.step_s=0.03"],
+        "sumo.step_s = 0.1: must be 0 (= driver.step_s) or a whole multiple of driver.step_s "
+        "= 0.03",
     ),
     (["sumo.step_s=2.0"], "sumo.step_s = 2.0: must be 0 (= driver.step_s) or a whole multiple"),
     (["sumo.step_s=-0.1"], "sumo.step_s = -0.1: must be 0 (= driver.step_s) or a whole multiple"),
@@ -154,7 +177,7 @@ BAD: list[tuple[list[str], str]] = [
     (["detectors.end_offset_m=2"], "detectors.end_offset_m = 2.0"),
     (["ctm.cell_m=300"], "ctm.cell_m = 300.0: cells must tile road.length_m"),
     (
-        ["ctm.step_s=0.05"],
+        ["ctm.step_s=0.05", *FULL],
         "ctm.step_s = 0.05: must be a positive integer multiple of driver.step_s",
     ),
     (["ctm.sag_cells_from_m=8650"], "ctm.sag_cells_from_m = 8650.0: must be a cell boundary"),
@@ -184,7 +207,7 @@ BAD: list[tuple[list[str], str]] = [
         "jad.abv_depart_s = 8000.0: must be in [0, duration_s = 7200)",
     ),
     (
-        ["output.trajectory_period_s=0.15"],
+        ["output.trajectory_period_s=0.15", *FULL],
         "output.trajectory_period_s = 0.15: must be a positive integer multiple of driver.step_s",
     ),
     (
@@ -194,7 +217,7 @@ BAD: list[tuple[list[str], str]] = [
     (["output.att_window_s=[0.0, 9000.0]"], "t1 <= duration_s = 7200"),
     (["output.att_window_s=[100.0]"], "output.att_window_s = [100.0]: must be []"),
     (
-        ["output.fcd_period_s=-1"],
+        ["output.fcd_period_s=-1", *FULL],
         "output.fcd_period_s = -1.0: must be 0 (no FCD) or a whole multiple of driver.step_s "
         "= 0.1 in (0, duration_s = 7200]",
     ),
@@ -215,7 +238,7 @@ DRIVER_CHANGE_BAD: list[tuple[list[str], str]] = [
     ([*RAIN, "driver.T_after_s=['wet']"], "driver.T_after_s[0]: expected a number, got 'wet'"),
     ([*RAIN, "driver.change_at_s=[0.0]"], "driver.change_at_s[0] = 0.0: must lie inside the run (0, duration_s = 7200)"),
     ([*RAIN, "driver.change_at_s=[7200.0]"], "driver.change_at_s[0] = 7200.0: must lie inside the run (0, duration_s = 7200)"),
-    ([*RAIN, "driver.change_at_s=[1800.05]"], "driver.change_at_s[0] = 1800.05: must be a positive integer multiple of driver.step_s = 0.1"),
+    ([*RAIN, "driver.change_at_s=[1800.05]", *FULL], "driver.change_at_s[0] = 1800.05: must be a positive integer multiple of driver.step_s = 0.1"),
     (["driver.change_at_s=[3600.0, 1800.0]", "driver.T_after_s=[1.3, 1.2]", "driver.v_des_after_mps=[25.7, 27.0]"], "driver.change_at_s[1] = 1800.0: change times must be strictly increasing"),
     ([*RAIN, "driver.T_after_s=[0.0]"], "driver.T_after_s[0] = 0.0: must be in (0, 10]"),
     ([*RAIN, "driver.T_after_s=[12.0]"], "driver.T_after_s[0] = 12.0: must be in (0, 10]"),

@@ -23,6 +23,9 @@ from jadsumo.sim.sumo import SumoError, SumoSession, sumo_command
 pytestmark = pytest.mark.sumo
 
 SHORT = ["duration_s=600", "demand.time_s=[0.0]", "demand.flow_veh_h=[1800.0]"]
+# full-step mode at 0.1 s: SUMO steps at the truth step, so the trajectories can be sampled at
+# every truth step and a patched full-step law (advance_platoon) drives every vehicle
+FULL_STEP = ["driver.step_s=0.1", "sumo.step_s=0"]
 
 
 def _sim(s: Scenario, d: Path, **kw: bool) -> pd.DataFrame:
@@ -39,9 +42,9 @@ def test_harness_with_idm_law_reproduces_sumos_idm(dt: float, tmp_path: Path) ->
     both integrate the same equations; what remains is floating-point round-off in SUMO's
     formulation, accumulating to a few µm over 600 s: tolerance 1e-5 m and 1e-7 m/s.
     A Poisson platoon at 1800 veh/h gives plenty of car-following interaction."""
+    full_step = [f"driver.step_s={dt}", "sumo.step_s=0"]  # SUMO at the truth step
     s = load_scenario(
-        "default",
-        [*SHORT, f"driver.step_s={dt}", "driver.model='idm'", "driver.theta_mps2=0.0"],
+        "default", [*SHORT, *full_step, "driver.model='idm'", "driver.theta_mps2=0.0"]
     )
     ours = _sim(s, tmp_path / "a", progress=False)
     theirs = _sim(s, tmp_path / "b", progress=False, sumo_drives=True)
@@ -124,7 +127,7 @@ def test_loops_match_the_trajectories_and_sumo_in_free_flow(tmp_path: Path) -> N
     one vehicle per period (SUMO books a vehicle when its back leaves the loop, so the one on
     the loop at a period edge can fall into the next period: one vehicle's count, and its
     occupancy time L/v, v >= 20 m/s in free flow)."""
-    s = load_scenario("default", [*SHORT, "output.trajectory_period_s=0.1"])
+    s = load_scenario("default", [*SHORT, *FULL_STEP, "output.trajectory_period_s=0.1"])
     run = tmp_path / "run"
     run_scenario(s, run, progress=False)
     d = _check_loops(run, s, loop_chainages(s)[[0, 1, 4, 10, 17, 18, 20]])
@@ -161,7 +164,7 @@ def test_loops_read_a_standing_queue(tmp_path: Path, monkeypatch: pytest.MonkeyP
         return n_changed, n_clip, n_neg
 
     monkeypatch.setattr(jadsumo.sim.clock, "advance_platoon", stopping_front)
-    s = load_scenario("default", [*SHORT, "output.trajectory_period_s=0.1"])
+    s = load_scenario("default", [*SHORT, *FULL_STEP, "output.trajectory_period_s=0.1"])
     run = tmp_path / "run"
     m = run_scenario(s, run, progress=False)
     assert m["collisions"] == 0 and m["max_sync_error_m"] == 0.0
@@ -221,7 +224,8 @@ def test_collision_counter_can_fail(tmp_path: Path, monkeypatch: pytest.MonkeyPa
 
     monkeypatch.setattr(jadsumo.sim.clock, "advance_platoon", blind)
     s = load_scenario(
-        "default", ["duration_s=600", "demand.time_s=[0.0]", "demand.flow_veh_h=[2400.0]"]
+        "default",
+        ["duration_s=600", "demand.time_s=[0.0]", "demand.flow_veh_h=[2400.0]", *FULL_STEP],
     )
     m = run_scenario(s, tmp_path / "r", progress=False)
     assert m["collisions"] > 0 and m["sumo_collisions"] > 0

@@ -68,7 +68,7 @@ def test_substepped_truth_equals_the_full_step_truth(tmp_path: Path) -> None:
     fewer SUMO steps. SUMO inserts a vehicle due at T in its step from T, so it stands at its
     departure position at T + Δt_SUMO: the full-step run's departures are delayed by
     0.1 - 0.01 s so that every vehicle enters the truth at the same instant in both."""
-    full = load_scenario("default", TRAFFIC)
+    full = load_scenario("default", [*TRAFFIC, "sumo.step_s=0"])
     sub = load_scenario("default", [*TRAFFIC, "sumo.step_s=0.1"])
     assert full.sumo_step_s == 0.01 and sub.sumo_step_s == 0.1
     st_f, det_f, run_f = _run(full, tmp_path / "full", shift_s=0.09)
@@ -110,7 +110,7 @@ def test_substepped_insertions_wait_for_a_sumo_step(tmp_path: Path) -> None:
     step. A free entrance adds up to one SUMO step; one held by the vehicle ahead is re-tried
     only every SUMO step, so the delay grows along a queue held there (0.63 s here)."""
     base = [*TRAFFIC[:3], "driver.step_s=0.01", "duration_s=120"]
-    _, _, full = _run(load_scenario("default", base), tmp_path / "f")
+    _, _, full = _run(load_scenario("default", [*base, "sumo.step_s=0"]), tmp_path / "f")
     _, _, sub = _run(load_scenario("default", [*base, "sumo.step_s=0.1"]), tmp_path / "s")
     dep_f, dep_s = (pd.Series(r.rec.depart_s).sort_index() for r in (full, sub))
     assert list(dep_f.index) == list(dep_s.index) and dep_f.size > 40

@@ -30,11 +30,12 @@ from jadsumo.sim.sumo_files import SCHEMA_URL, SCHEMAS
 
 pytestmark = pytest.mark.sumo
 
-DT = 0.1  # driver.step_s = SUMO's step
+DT = 0.1  # driver.step_s = SUMO's step (full-step mode: SUMO's speeds are the truth's)
 # 600 s at 1 800 veh/h (~100 vehicles leave the road), a JAD run with its twin; FCD every step
 SHORT = [
     "duration_s=600", "demand.time_s=[0.0]", "demand.flow_veh_h=[1800.0]",
     "jad.abv=true", "jad.enabled=true", "jad.abv_depart_s=60.0", f"output.fcd_period_s={DT}",
+    f"driver.step_s={DT}", "sumo.step_s=0",
 ]  # fmt: skip
 SUMO_FILES = ["e1.xml", "fcd.parquet", "run.sumocfg", "sumo.log", "tripinfo.xml"]
 
