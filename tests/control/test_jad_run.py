@@ -1,4 +1,7 @@
-"""Closed-loop JAD on a short real SUMO run (ci-breakdown truth), paired with its no-JAD twin."""
+"""Closed-loop JAD on a short real SUMO run (ci-breakdown truth), paired with its no-JAD twin, in
+full-step mode at 0.1 s (SUMO, the truth and the controller on one step, so the AbV's speed is
+the one commanded a step before); the default sub-stepped truth (0.01 s in SUMO's 0.1 s) is
+tests/control/test_jad_substep.py."""
 
 from __future__ import annotations
 
@@ -14,7 +17,8 @@ from jadsumo.scenario.loading import load_scenario
 
 pytestmark = pytest.mark.sumo
 
-JAD = ["jad.abv=true", "jad.enabled=true", "jad.abv_depart_s=900.0"]
+JAD = ["jad.abv=true", "jad.enabled=true", "jad.abv_depart_s=900.0", "driver.step_s=0.1",
+       "sumo.step_s=0"]  # fmt: skip
 
 
 @pytest.fixture(scope="module")

@@ -1,6 +1,6 @@
 """Closed-loop JAD with the truth sub-stepped (issue 12): Δt_vt = 0.01 s inside SUMO's 0.1-s step,
-the control step Δt_c = 0.1 s, on a short real SUMO run (the ci-breakdown truth of
-tests/control/test_jad_run.py, without its twin). The physics: SUMO stays on the truth, no
+the control step Δt_c = 0.1 s, on a short real SUMO run (the ci-breakdown truth at its default
+step, written out here; tests/control/test_jad_run.py runs it full-step with its twin). The physics: SUMO stays on the truth, no
 collision, the controller decides every Δt_c and its command holds over the control step's ten
 truth steps, the slow-in law's speed floor and acceleration bounds."""
 

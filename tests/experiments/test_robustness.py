@@ -32,14 +32,15 @@ from jadsumo.truth.drivers import driver_schedule
 from jadsumo.truth.kernel import advance_platoon, kernel_driver
 
 FloatArray = np.ndarray[Any, np.dtype[np.float64]]
-DT = 0.1
+DT = 0.1  # the kernel's step in the platoon tests below, and their scenarios' driver.step_s
+STEP = [f"driver.step_s={DT}"]
 FLAT_LANE = np.array([0.0, 1e6])  # a flat road: no gradient term
 FLAT_GRADE = np.zeros(2)
 V_LEAD = 20.0  # the steady leader of the platoon test [m/s]
 
 
 def _scenario(changes: list[str]) -> Scenario:
-    return load_scenario("default", ["duration_s=1800", *changes])
+    return load_scenario("default", ["duration_s=1800", *STEP, *changes])
 
 
 RAINY = ["driver.change_at_s=[300.0]", "driver.T_after_s=[1.4]", "driver.v_des_after_mps=[24.3]"]
@@ -82,7 +83,7 @@ def _platoon(
 def test_schedule_switches_at_the_change_step() -> None:
     s = load_scenario(
         "default",
-        ["driver.change_at_s=[1200.0, 3600.0]", "driver.T_after_s=[1.3, 1.2]",
+        [*STEP, "driver.change_at_s=[1200.0, 3600.0]", "driver.T_after_s=[1.3, 1.2]",
          "driver.v_des_after_mps=[25.7, 27.0]"],
     )  # fmt: skip
     sched = driver_schedule(s)
@@ -91,8 +92,14 @@ def test_schedule_switches_at_the_change_step() -> None:
     assert sched[0][1] == base
     assert sched[1][1] == dataclasses.replace(base, T_s=1.3, v_des_mps=25.7)
     assert sched[2][1] == base  # dry again: the parameters of the start
-    dry = load_scenario("default").driver
-    assert driver_schedule(load_scenario("default")) == [(0, dry)]
+    dry = load_scenario("default", STEP).driver
+    assert driver_schedule(load_scenario("default", STEP)) == [(0, dry)]
+    # at the default truth step of 0.01 s the same times are ten times as many steps
+    at_default = load_scenario(
+        "default",
+        ["driver.change_at_s=[1200.0]", "driver.T_after_s=[1.3]", "driver.v_des_after_mps=[25.7]"],
+    )
+    assert [k for k, _ in driver_schedule(at_default)] == [0, 120000]
     assert dataclasses.replace(base, change_at_s=(), T_after_s=(), v_des_after_mps=()) == dry
 
 
