@@ -59,17 +59,7 @@ def replay(
     except ScenarioError as exc:
         raise ReplayError(f"RUN_DIR {str(run_dir)!r}: {exc}") from None
     dt = scenario.sumo_step_s  # the replay steps SUMO: the run's SUMO step
-    step_name = "sumo.step_s" if scenario.sumo.step_s else "driver.step_s"
-    until = scenario.duration_s if t_until is None else t_until
-    if not 0.0 < until <= scenario.duration_s or not is_multiple(until, dt):
-        raise ReplayError(
-            f"--until {until:g}: must be a multiple of {step_name} = {dt:g} in "
-            f"(0, duration_s = {scenario.duration_s:g}]"
-        )
-    if not 0.0 <= t_from < until:
-        raise ReplayError(f"--from {t_from:g}: must be in [0, --until = {until:g})")
-    if not speed > 0:
-        raise ReplayError(f"--speed {speed:g}: must be > 0")
+    until = _until(scenario, t_from, t_until, speed)
     try:
         short = scenario.replace({"duration_s": until})
     except ScenarioError as exc:  # e.g. not a whole number of loop periods
@@ -120,6 +110,24 @@ def replay(
         "predictions_shown": len(view.log),
         "label": view.label,
     }
+
+
+def _until(scenario: Scenario, t_from: float, t_until: float | None, speed: float) -> float:
+    """The replay's end: ``t_until`` (default: the run's end) on SUMO's step inside the run,
+    after ``t_from``, at a positive ``speed``; or the one-line error."""
+    dt = scenario.sumo_step_s
+    until = scenario.duration_s if t_until is None else t_until
+    if not 0.0 < until <= scenario.duration_s or not is_multiple(until, dt):
+        name = "sumo.step_s" if scenario.sumo.step_s else "driver.step_s"
+        raise ReplayError(
+            f"--until {until:g}: must be a multiple of {name} = {dt:g} in "
+            f"(0, duration_s = {scenario.duration_s:g}]"
+        )
+    if not 0.0 <= t_from < until:
+        raise ReplayError(f"--from {t_from:g}: must be in [0, --until = {until:g})")
+    if not speed > 0:
+        raise ReplayError(f"--speed {speed:g}: must be > 0")
+    return until
 
 
 def _oracle(scenario: Scenario, run_dir: Path) -> TwinOracle | None:

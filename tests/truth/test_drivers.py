@@ -17,7 +17,7 @@ RAIN = [
 def test_the_schedule_starts_from_the_base_and_adds_each_change() -> None:
     s = load_scenario("default", RAIN)
     sched = driver_schedule(s)
-    assert [k for k, _ in sched] == [0, 12000, 48000]
+    assert [k for k, _ in sched] == [0, 120000, 480000]  # truth steps of 0.01 s
     assert sched[0][1] == s.driver
     assert [(p.T_s, p.v_des_mps) for _, p in sched] == [(1.2, 27.0), (1.4, 24.3), (1.3, 25.0)]
     assert {p.alpha_mps2 for _, p in sched} == {1.25}  # the other parameters stay
