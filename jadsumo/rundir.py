@@ -4,7 +4,8 @@ Everything is written into a hidden temporary sibling ``.<name>.tmp-<pid>``; onl
 are there is it renamed to its final name. On any error the temporary directory is removed.
 
 Every directory jadsumo writes carries a marker file, :data:`MARKER`, naming its kind (``run``,
-``estimate``, ``net``, ``sweep``). :func:`claim_output` decides whether a path may be written:
+``estimate``, ``net``, ``sweep``, ``estimators``). :func:`claim_output` decides whether a path
+may be written:
 
 - a path that does not exist, or an empty directory: yes;
 - a directory holding files but no marker (the user's own folder, ``.``, a git repository): never;
@@ -36,7 +37,7 @@ if TYPE_CHECKING:
 
 #: the file that names what kind of jadsumo directory holds it
 MARKER = ".jadsumo"
-KINDS = ("run", "estimate", "net", "sweep")
+KINDS = ("run", "estimate", "net", "sweep", "estimators")
 #: kinds whose directories no other output may be written into
 _SEALED = ("run", "estimate", "net")
 
@@ -205,12 +206,13 @@ def _commit(tmp: Path, final: Path, kind: str, replace: bool) -> None:
         raise
 
 
-def claim_sweep_dir(out_dir: Path) -> None:
-    """Make ``out_dir`` a sweep directory (new, empty or already one); refuse anything else."""
-    claim_output(out_dir, "sweep", replace=True)
+def claim_collection_dir(out_dir: Path, kind: str = "sweep") -> None:
+    """Make ``out_dir`` a directory of many runs, ``kind`` ``sweep`` or ``estimators`` (new,
+    empty or already one of that kind, resumed); refuse anything else."""
+    claim_output(out_dir, kind, replace=True)
     out_dir.mkdir(parents=True, exist_ok=True)
     if directory_kind(out_dir) is None:
-        write_marker(out_dir, "sweep")
+        write_marker(out_dir, kind)
 
 
 def write_parquet(df: pd.DataFrame, path: Path) -> None:

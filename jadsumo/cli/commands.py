@@ -180,7 +180,15 @@ def cmd_paper(args: argparse.Namespace) -> int:
     runs = _run_plan(args, p, out)
     if runs is None:
         return EXIT_INTERRUPTED
-    print(write_paper_report(out, p, runs, args.sensitivity, robustness))
+    report = write_paper_report(
+        out,
+        p,
+        runs,
+        args.sensitivity,
+        robustness,
+        estimators_jobs=0 if args.no_estimators else args.jobs,
+    )
+    print(report)
     return EXIT_FAIL if any(r["status"] == "failed" for r in runs) else EXIT_OK
 
 
@@ -291,10 +299,13 @@ def cmd_estimators(args: argparse.Namespace) -> int:
     from jadsumo.experiments.seeds import parse_seeds
 
     seeds = parse_seeds(args.seeds, 100)
+    if args.jobs < 1:
+        raise BadInput(f"--jobs {args.jobs}: must be >= 1")
     methods, initial = args.methods.split(","), args.initial.split(",")
     compare_estimators(
-        seeds, args.out, base=args.base, methods=methods, initial=initial, overrides=args.overrides
-    )
+        seeds, args.out, base=args.base, methods=methods, initial=initial,
+        overrides=args.overrides, jobs=args.jobs,
+    )  # fmt: skip
     print((args.out / "estimators.md").read_text("utf-8"))
     return EXIT_OK
 

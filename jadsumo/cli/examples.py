@@ -23,7 +23,10 @@ EXAMPLES: dict[str, list[tuple[str, str]]] = {
     ],
     "paper": [
         ("jadsumo paper --dry-run", "list the paper set's runs, write nothing"),
-        ("jadsumo paper --jobs 2", "the whole set into runs/paper/ (about 5 min on 2 cores)"),
+        (
+            "jadsumo paper --jobs 2",
+            "the whole set into runs/paper/ (163 runs at the paper step: ~40 min on 2 idle cores)",
+        ),
         ("jadsumo paper --sensitivity none --no-robustness", "only the baseline and six cases"),
     ],
     "sweep": [

@@ -177,6 +177,13 @@ def _add_estimators(sub: argparse._SubParsersAction[_Parser]) -> None:
         default="proper,ue,oe",
         help="initial parameter sets: proper (the scenario's), ue, oe (default: %(default)s)",
     )
+    p.add_argument(
+        "--jobs",
+        type=int,
+        default=1,
+        help="seeds estimated in parallel, one process each, once the truths ran "
+        "(default: %(default)s)",
+    )
     _add_scenario_args(p, positional=False)  # estimation.*, ctm.* for every estimate
 
 
@@ -220,6 +227,12 @@ def _add_paper(sub: argparse._SubParsersAction[_Parser]) -> None:
         action="store_true",
         help="also run sequential JAD (paper-seq-noda, -da, -oracle) at every seed of --seeds "
         "and add its section to RESULTS.md (4 more runs per seed: the oracle runs its own twin)",
+    )
+    p.add_argument(
+        "--no-estimators",
+        action="store_true",
+        help="skip the estimator comparison (EKF, EnKF and the open loop re-estimating every "
+        "seed's no-JAD loop data; no extra SUMO run) and its RESULTS.md section",
     )
     _add_scenario_args(p, positional=False)
 

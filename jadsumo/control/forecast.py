@@ -46,7 +46,8 @@ def equilibrium_speed(rho: ArrayLike, theta: ArrayLike, grid: CTMGrid) -> FloatA
     rho_jam = grid.rho_jam_vpm
     w = np.asarray(wave_speed(v_fr, rc, rho_jam), dtype=np.float64)
     room = np.maximum(rho_jam - r, 0.0)
-    cong = np.divide(w * room, r, out=np.full(r.shape, np.inf), where=r > 0.0)
+    with np.errstate(over="ignore"):  # a density of ~1e-300 veh/m: inf, then min(v_fr, inf)
+        cong = np.divide(w * room, r, out=np.full(r.shape, np.inf), where=r > 0.0)
     out: FloatArray = np.minimum(v_fr, cong)
     return out
 

@@ -153,12 +153,14 @@ def wave_speed(
     return v_fr * rho_cr / (rho_jam - rho_cr)
 
 
-def sending(rho: FloatArray, v_fr: float, rho_cr_cells: FloatArray) -> FloatArray:
+def sending(rho: FloatArray, v_fr: float | FloatArray, rho_cr_cells: FloatArray) -> FloatArray:
     """Sending flow (demand) S_i = min(v_fr·ρ_i, v_fr·ρ_cr,i) [veh/s]."""
     return np.minimum(v_fr * rho, v_fr * rho_cr_cells)
 
 
-def receiving(rho: FloatArray, v_fr: float, rho_cr_cells: FloatArray, rho_jam: float) -> FloatArray:
+def receiving(
+    rho: FloatArray, v_fr: float | FloatArray, rho_cr_cells: FloatArray, rho_jam: float
+) -> FloatArray:
     """Receiving flow (supply) R_i = min(q_c,i, w_i·(ρ_jam − ρ_i)) [veh/s]."""
     q_c = v_fr * rho_cr_cells
     return np.minimum(q_c, q_c / (rho_jam - rho_cr_cells) * (rho_jam - rho))
@@ -184,6 +186,24 @@ def fluxes(rho: FloatArray, theta: ArrayLike, grid: CTMGrid, inflow_vps: float) 
     f[0] = min(inflow_vps, r[0])
     np.minimum(s[:-1], r[1:], out=f[1:-1])
     f[-1] = s[-1]
+    return f
+
+
+def ensemble_fluxes(
+    rho: FloatArray, theta: FloatArray, grid: CTMGrid, inflow_vps: float
+) -> FloatArray:
+    """:func:`fluxes` of many states at once: ``rho`` (members, n_cells), ``theta`` (members, 3),
+    one row of fluxes per member, shape (members, n_cells + 1) [veh/s]; row k equals
+    ``fluxes(rho[k], theta[k], grid, inflow_vps)``."""
+    _check_inflow(inflow_vps)
+    v = theta[:, :1]
+    rc = np.where(grid.is_sag, theta[:, 2:3], theta[:, 1:2])
+    s = sending(rho, v, rc)
+    r = receiving(rho, v, rc, grid.rho_jam_vpm)
+    f = np.empty((rho.shape[0], grid.n_cells + 1))
+    np.minimum(inflow_vps, r[:, 0], out=f[:, 0])
+    np.minimum(s[:, :-1], r[:, 1:], out=f[:, 1:-1])
+    f[:, -1] = s[:, -1]
     return f
 
 

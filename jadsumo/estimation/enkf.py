@@ -25,16 +25,24 @@ this module gives it the CTM as ``fx``, the loops as ``hx``, and keeps it inside
 * **Missing data.** Non-finite or masked loop values are left out of the analysis (filterpy's
   update is given only the usable entries), a missing entrance flow keeps the last one, as for
   the EKF (:class:`~jadsumo.estimation.base.CTMEstimatorBase`).
-* **Randomness.** filterpy draws the initial ensemble, the process noise and the perturbed
-  observations from numpy's global legacy generator; every call into it runs with the
-  estimator's own state swapped in (and the global one restored after), a Mersenne Twister
+* **Randomness.** filterpy draws the initial ensemble and the perturbed observations from
+  numpy's global legacy generator; every call into it runs with the estimator's own state
+  swapped in (and the global one restored after), and the forecast's process noise is drawn
+  from that same state directly. It is a Mersenne Twister
   seeded from ``SeedSequence([seed, 2])`` with ``seed`` the scenario's (the truth's streams are
   ``[seed]`` and ``[seed, 1]``): the same scenario gives the same estimates, whatever else
   uses numpy's global generator.
 
-Cost: filterpy forecasts member by member in Python and draws the process noise through an SVD
-of the full Q every step, so a period costs tens of milliseconds (``jadsumo estimators``
-measures it) against the EKF's few.
+* **Forecast, batched.** filterpy's ``predict`` calls ``fx`` member by member in Python, draws
+  the process noise through an SVD of the full Q and sums outer products for P: about 22 ms
+  per step for 50 members, half a second per 60-s period. :meth:`EnKFEstimator.forecast` does
+  the same three things for the whole ensemble at once (one CTM step of a members × cells
+  array, :func:`~jadsumo.estimation.ctm.ensemble_fluxes`; Q is diagonal, so the noise is
+  sd·N(0, 1); P from one matrix product), and leaves filterpy the analysis. Row by row it is
+  the member's ``fx`` (tested).
+
+Cost: a period (20 forecasts and an analysis) costs a few milliseconds more than the EKF's
+(``jadsumo estimators`` measures it).
 """
 
 from __future__ import annotations
@@ -48,7 +56,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from jadsumo.estimation.base import CTMEstimatorBase
 from jadsumo.estimation.config import EstimationConfig
-from jadsumo.estimation.ctm import CTMGrid, fluxes
+from jadsumo.estimation.ctm import CTMGrid, ensemble_fluxes
 from jadsumo.estimation.observation import LoopLayout, ObservationModel
 from jadsumo.numeric import FloatArray
 
@@ -97,7 +105,9 @@ class EnKFEstimator(CTMEstimatorBase):
             self.filter = EnsembleKalmanFilter(
                 x0, p0, 2 * m, grid.step_s, config.ensemble_size, self._h_all, self._fx
             )
-        self.filter.Q = np.diag(np.concatenate([config.process_noise_diag(grid), np.zeros(2 * m)]))
+        q = np.concatenate([config.process_noise_diag(grid), np.zeros(2 * m)])
+        self.filter.Q = np.diag(q)
+        self._q_sd = np.sqrt(q)
         self._clamp()
         self.last_innovation: FloatArray = np.zeros(0)
         """y − ŷ (ŷ the ensemble mean prediction) of the used measurements at the last
@@ -116,14 +126,20 @@ class EnKFEstimator(CTMEstimatorBase):
             np.random.set_state(saved)  # noqa: NPY002
 
     def _fx(self, s: FloatArray, dt: float) -> FloatArray:
-        """One member's CTM step (eq. 8) with the current inflow, its loop outputs added to D."""
-        n, m = self._n, self._m
-        f = fluxes(s[:n], s[n : n + 3], self.grid, self._inflow)
-        rho = s[:n] + self.grid.dt_dx * (f[:-1] - f[1:])
-        np.clip(rho, 0.0, self.grid.rho_jam_vpm, out=s[:n])
-        s[n + 3 : n + 3 + m] += f[self._loops]
-        s[n + 3 + m :] += self.layout.l_eff_m * s[:n][self._cells]
+        """One member's CTM step (eq. 8) with the current inflow, its loop outputs added to D
+        (filterpy's ``fx``; :meth:`forecast` steps all members at once the same way)."""
+        self._step_members(s[np.newaxis, :])
         return s
+
+    def _step_members(self, s: FloatArray) -> None:
+        """Every row of ``s`` (members × state) one CTM step on, in place, its loop outputs
+        added to D."""
+        n, m = self._n, self._m
+        f = ensemble_fluxes(s[:, :n], s[:, n : n + 3], self.grid, self._inflow)
+        rho = s[:, :n] + self.grid.dt_dx * (f[:, :-1] - f[:, 1:])
+        np.clip(rho, 0.0, self.grid.rho_jam_vpm, out=s[:, :n])
+        s[:, n + 3 : n + 3 + m] += f[:, self._loops]
+        s[:, n + 3 + m :] += self.layout.l_eff_m * s[:, :n][:, self._cells]
 
     def _h_all(self, s: FloatArray) -> FloatArray:
         """One member's predicted loop data, all 2m entries: D/N, or h(x) without forecasts."""
@@ -147,11 +163,14 @@ class EnKFEstimator(CTMEstimatorBase):
         self._n_acc = 0
 
     def forecast(self, inflow_vps: float) -> None:
-        """One Δt_s forecast of every member (filterpy's predict: the CTM, then N(0, Q));
-        a non-finite inflow repeats the last one."""
+        """One Δt_s forecast of every member: filterpy's ``predict`` (each member's ``fx``, then
+        N(0, Q) noise, the mean) computed for the whole ensemble at once; the sample covariance
+        filterpy keeps is formed only when an analysis needs it. A non-finite inflow repeats the
+        last one."""
         self._inflow_or_last(inflow_vps)
-        with self._own_rng():
-            self.filter.predict()
+        f = self.filter
+        self._step_members(f.sigmas)
+        f.sigmas += self._q_sd * self._rs.standard_normal(f.sigmas.shape)
         self._n_acc += 1
         self.n_forecasts += 1
         self._clamp()
@@ -175,6 +194,8 @@ class EnKFEstimator(CTMEstimatorBase):
         mean = self.predicted_observation().mean(axis=0)
         r = self.config.measurement_noise_diag(self._m, mean[self._m :])[idx]
         f = self.filter
+        dev = f.sigmas - f.x
+        f.P = dev.T @ dev / (f.N - 1)  # the prior filterpy's update starts from
         h_all: Callable[[FloatArray], FloatArray] = self._h_all
         f.hx = lambda s: h_all(s)[idx]
         # filterpy sizes the perturbed observations by these: only the usable entries

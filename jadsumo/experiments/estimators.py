@@ -17,7 +17,7 @@ re-estimates its ``detectors.parquet`` through the same path as ``jadsumo estima
   the estimate and a persistent inflow (the controller's prediction,
   :func:`~jadsumo.control.forecast.predict_states`) against the true densities then;
 * ``cost_ms_per_period``: the wall time of one period's forecasts and analysis (the
-  prediction not included), single-threaded BLAS as the command line sets it.
+  prediction not included), with BLAS at one thread (:mod:`jadsumo.threads`).
 
 The summary has the mean and the 95 % Student-t interval over seeds of each score
 (:func:`~jadsumo.analysis.replication.mean_interval`), per initial set and method.
@@ -26,7 +26,8 @@ The summary has the mean and the 95 % Student-t interval over seeds of each scor
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any, cast
 
@@ -38,12 +39,24 @@ from jadsumo.analysis.replication import format_interval, mean_interval
 from jadsumo.control.forecast import predict_states
 from jadsumo.estimation.periodic import PeriodicEstimation
 from jadsumo.experiments.run import estimate_scenario, kept_result, run_scenario
-from jadsumo.rundir import read_table, write_parquet
+from jadsumo.experiments.start_method import worker_context
+from jadsumo.rundir import claim_collection_dir, read_table, write_atomic, write_parquet
 from jadsumo.scenario.errors import ScenarioError
 from jadsumo.scenario.loading import load_scenario
+from jadsumo.threads import single_threaded_blas
 from jadsumo.units import si_to_veh_km
 
-__all__ = ["INITIAL", "METHODS", "PREDICTION_S", "SCORES", "compare_estimators", "summary"]
+__all__ = [
+    "INITIAL",
+    "METHODS",
+    "PREDICTION_S",
+    "SCORES",
+    "compare_estimators",
+    "estimators_markdown",
+    "score_truths",
+    "summary",
+    "write_comparison",
+]
 
 METHODS = ("ekf", "enkf", "open-loop")
 INITIAL: dict[str, list[str]] = {
@@ -75,6 +88,7 @@ def truth_run(base: str, seed: int, out: Path) -> Path:
     return run_dir
 
 
+@single_threaded_blas()
 def _score(run_dir: Path, method: str, initial: str, overrides: Sequence[str]) -> dict[str, Any]:
     """One estimator from one initial set on a truth run's loop data (see the module doc)."""
     scenario = estimate_scenario(run_dir, method, [*overrides, *INITIAL[initial]])
@@ -115,6 +129,61 @@ def _score(run_dir: Path, method: str, initial: str, overrides: Sequence[str]) -
     return row
 
 
+def _seed_rows(
+    seed: int, run_dir: Path, methods: Sequence[str], initial: Sequence[str],
+    overrides: Sequence[str],
+) -> list[dict[str, Any]]:  # fmt: skip
+    """Every method from every initial set on one seed's truth run."""
+    return [
+        {"seed": seed, **_score(run_dir, method, init, overrides)}
+        for init in initial
+        for method in methods
+    ]
+
+
+def score_truths(
+    truths: Mapping[int, Path],
+    *,
+    methods: Sequence[str] = METHODS,
+    initial: Sequence[str] = tuple(INITIAL),
+    overrides: Sequence[str] = (),
+    jobs: int = 1,
+    log: Any = print,
+) -> pd.DataFrame:
+    """The per-seed table (one row per seed, initial set and method) on the truth runs
+    ``truths`` (seed → run directory), ``jobs`` seeds at a time, each in a process of its own
+    (:func:`~jadsumo.experiments.start_method.worker_context`); rows in the order of
+    ``truths``."""
+    args = (methods, initial, overrides)
+    done: dict[int, list[dict[str, Any]]] = {}
+    if jobs > 1 and len(truths) > 1:
+        with ProcessPoolExecutor(min(jobs, len(truths)), mp_context=worker_context()) as pool:
+            futures = {pool.submit(_seed_rows, s, path, *args): s for s, path in truths.items()}
+            for future in as_completed(futures):
+                done[futures[future]] = future.result()
+                _log_seed(log, futures[future], done[futures[future]])
+    else:
+        for seed, path in truths.items():
+            done[seed] = _seed_rows(seed, path, *args)
+            _log_seed(log, seed, done[seed])
+    return pd.DataFrame([row for seed in truths for row in done[seed]])
+
+
+def _log_seed(log: Any, seed: int, rows: list[dict[str, Any]]) -> None:
+    for row in rows:
+        log(
+            f"seed {seed} {row['initial']:6s} {row['method']:9s} RMSE "
+            f"{row['density_rmse_veh_km']:.2f} veh/km, {row['cost_ms_per_period']:.1f} ms/period"
+        )
+
+
+def write_comparison(table: pd.DataFrame, out: Path, base: str) -> None:
+    """``out/estimators.csv``, ``.parquet`` and ``.md`` (:func:`summary`)."""
+    table.to_csv(out / "estimators.csv", index=False)
+    write_parquet(table, out / "estimators.parquet")
+    write_atomic(out / "estimators.md", summary(table, base).encode("utf-8"))
+
+
 def compare_estimators(
     seeds: Sequence[int],
     out: Path,
@@ -123,36 +192,59 @@ def compare_estimators(
     methods: Sequence[str] = METHODS,
     initial: Sequence[str] = tuple(INITIAL),
     overrides: Sequence[str] = (),
+    jobs: int = 1,
     log: Any = print,
 ) -> pd.DataFrame:
-    """Every method from every initial set on each seed's truth; writes ``out/estimators.csv``,
-    ``out/estimators.parquet`` and ``out/estimators.md`` (:func:`summary`) and returns the
-    per-seed table (one row per seed, initial set and method). ``overrides`` (``estimation.*``,
-    ``ctm.*`` fields) apply to every estimate, before the initial set's."""
+    """Every method from every initial set on each seed's truth (``out/truth-s<seed>``, kept
+    when there); writes :func:`write_comparison`'s files into ``out``, a jadsumo
+    ``estimators`` directory (new, empty or one already: refused otherwise, before anything
+    runs), and returns the per-seed table. ``overrides`` (``estimation.*``, ``ctm.*``
+    fields) apply to every estimate, before the initial set's."""
     for init in initial:
         if init not in INITIAL:
             raise ScenarioError(f"--initial {init!r}: must be one of {', '.join(INITIAL)}")
     for method in methods:  # a bad name fails here, before any truth runs
         load_scenario(base, [*overrides, f"estimation.method='{method}'"])
-    out.mkdir(parents=True, exist_ok=True)
-    rows = []
+    claim_collection_dir(out, "estimators")
+    truths = {}
     for seed in seeds:
         t0 = time.perf_counter()
-        run_dir = truth_run(base, seed, out)
-        log(f"seed {seed}: truth in {run_dir} ({time.perf_counter() - t0:.0f} s)")
-        for init in initial:
-            for method in methods:
-                row = {"seed": seed, **_score(run_dir, method, init, overrides)}
-                rows.append(row)
-                log(
-                    f"seed {seed} {init:6s} {method:9s} RMSE {row['density_rmse_veh_km']:.2f} "
-                    f"veh/km, {row['cost_ms_per_period']:.1f} ms/period"
-                )
-    table = pd.DataFrame(rows)
-    table.to_csv(out / "estimators.csv", index=False)
-    write_parquet(table, out / "estimators.parquet")
-    (out / "estimators.md").write_text(summary(table, base), "utf-8")
+        truths[seed] = truth_run(base, seed, out)
+        log(f"seed {seed}: truth in {truths[seed]} ({time.perf_counter() - t0:.0f} s)")
+    table = score_truths(
+        truths, methods=methods, initial=initial, overrides=overrides, jobs=jobs, log=log
+    )
+    write_comparison(table, out, base)
     return table
+
+
+def estimators_markdown(table: pd.DataFrame, base: str) -> str:
+    """The RESULTS.md section: what was compared, the table of :func:`summary`, and per
+    initial set the estimator with the lowest mean density RMSE and 10-min prediction RMSE."""
+    lines = [
+        "## Estimators compared: EKF, EnKF and the open loop",
+        "",
+        "Every estimator re-estimates the loop data recorded in each seed's no-JAD run (the "
+        "path of `jadsumo estimate`), from the proper and the paper's UE and OE initial "
+        "parameters. Density RMSE against the truth's Edie densities (all cells, and the "
+        "congested ones); final parameters minus the fundamental diagram the loops show; "
+        f"the RMSE of the {PREDICTION_S / 60:g}-min prediction from every analysis (the CTM run "
+        "ahead with the estimate, as the controller does); wall time per 60-s period "
+        "(forecasts and analysis, BLAS at one thread; it depends on the machine's load).",
+        "",
+        summary(table, base).rstrip(),
+        "",
+    ]
+    for init, g in table.groupby("initial", sort=False):
+        means = g.groupby("method", sort=False)[
+            ["density_rmse_veh_km", "prediction_rmse_veh_km"]
+        ].mean()
+        d, p = means["density_rmse_veh_km"], means["prediction_rmse_veh_km"]
+        lines.append(
+            f"- From the {init} parameters: lowest density RMSE {d.idxmin()} ({d.min():.2f} "
+            f"veh/km), lowest prediction RMSE {p.idxmin()} ({p.min():.2f} veh/km)."
+        )
+    return "\n".join(lines) + "\n"
 
 
 def summary(table: pd.DataFrame, base: str = "ci-breakdown") -> str:

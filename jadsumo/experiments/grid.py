@@ -97,7 +97,7 @@ expanded, so a grid of millions is refused at once instead of filling the memory
 #: names a case cannot have: the files a sweep or the paper set writes beside the runs
 RESERVED_NAMES = frozenset(
     {"summary.csv", "summary.parquet", "runs.json", "RESULTS.md", "fig6_benefits.png",
-     "fig_sensitivity.png", "twin"}
+     "fig_sensitivity.png", "twin", "estimators"}
 )  # fmt: skip
 RESERVED_SUFFIXES = (".csv", ".parquet", ".json", ".md", ".png", ".lock", ".tmp")
 MAX_NAME_CHARS = 120

@@ -4,7 +4,7 @@ figures (Figs. 5, 6 and the sensitivity chart) and ``RESULTS.md``."""
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any, cast
 
 import pandas as pd
 
@@ -16,9 +16,11 @@ from jadsumo.analysis.plots import (
     parameter_estimates,
     time_space_diagram,
 )
+from jadsumo.experiments.estimators import estimators_markdown, score_truths, write_comparison
 from jadsumo.experiments.executors import Result
 from jadsumo.experiments.grid import MAX_RUNS, Plan, SweepError, plan
 from jadsumo.experiments.paper import (
+    PAPER_BASELINE,
     PAPER_SEEDS,
     SENSITIVITY,
     SENSITIVITY_SEED_COUNT,
@@ -34,7 +36,13 @@ from jadsumo.experiments.robustness import robustness_cases, robustness_markdown
 from jadsumo.experiments.run import check_detectors_match
 from jadsumo.experiments.sequential import SEQUENTIAL_CASES, sequential_markdown
 from jadsumo.experiments.sweep import summarise, write_summary
-from jadsumo.rundir import read_metrics, read_table, save_figure, write_atomic
+from jadsumo.rundir import (
+    claim_collection_dir,
+    read_metrics,
+    read_table,
+    save_figure,
+    write_atomic,
+)
 from jadsumo.scenario.loading import load_scenario
 from jadsumo.sim.network import loop_chainages
 
@@ -156,11 +164,38 @@ def _over_seeds(rows: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame([one(g) for _, g in rows.groupby("base_case", sort=False)])
 
 
+def _estimator_section(out: Path, p: Plan, named: pd.DataFrame, jobs: int, log: Any) -> str:
+    """EKF, EnKF and the open loop on the loop data of every seed's no-JAD twin of the named
+    cases (:func:`~jadsumo.experiments.estimators.score_truths`), into ``out/estimators/``;
+    the RESULTS.md section ("" when no twin is complete)."""
+    twins: dict[int, Path] = {}
+    for row in named.itertuples():
+        twin = out / p.twin_of.get(str(row.case), "")
+        if twin != out and (twin / "metrics.json").is_file():
+            twins.setdefault(int(cast(int, row.seed)), twin)
+    if not twins:
+        return ""
+    log(f"estimators: EKF, EnKF and open loop on the loop data of {len(twins)} twins")
+    table = score_truths(dict(sorted(twins.items())), jobs=jobs, log=lambda _line: None)
+    dest = out / "estimators"
+    claim_collection_dir(dest, "estimators")
+    write_comparison(table, dest, PAPER_BASELINE)
+    return estimators_markdown(table, PAPER_BASELINE)
+
+
 def write_paper_report(
-    out: Path, p: Plan, runs: list[Result], sensitivity: str, robustness: bool
+    out: Path,
+    p: Plan,
+    runs: list[Result],
+    sensitivity: str,
+    robustness: bool,
+    *,
+    estimators_jobs: int = 0,
+    log: Any = print,
 ) -> Path:
     """The paper set's summary tables, figures and ``RESULTS.md`` in ``out``; returns the
-    path of ``RESULTS.md``."""
+    path of ``RESULTS.md``. With ``estimators_jobs`` > 0 the estimators are compared on the
+    twins' loop data, that many seeds at a time, and RESULTS.md gets the section."""
     summary = paper_summary(summarise(out, p, runs))
     write_summary(out, summary, runs)
     seq = summary[summary["base_case"].isin(SEQUENTIAL_CASES)]
@@ -179,6 +214,9 @@ def write_paper_report(
         sections += (sequential_markdown(seq),)
     if robustness:
         sections += (robustness_markdown(robustness_summary(summary)),)
+    if estimators_jobs > 0:
+        section = _estimator_section(out, p, named, estimators_jobs, log)
+        sections += (section,) if section else ()
     text = results_markdown(summary[~summary.index.isin(seq.index)], runs, sections, robustness)
     write_atomic(out / "RESULTS.md", text.encode("utf-8"))
     return out / "RESULTS.md"

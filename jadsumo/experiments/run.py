@@ -37,6 +37,7 @@ from jadsumo.sim.clock import simulate
 from jadsumo.sim.network import build_network, demand_arrivals, loop_ids
 from jadsumo.sim.sumo import sumo_command
 from jadsumo.sim.sumo_files import SUMO_DIR, SumoOutputs, write_sumocfg
+from jadsumo.threads import single_threaded_blas
 
 
 def provenance(command: list[str], run_dir: Path) -> dict[str, Any]:
@@ -111,10 +112,12 @@ def twin_oracle(scenario: Scenario, twin: Path) -> TwinOracle:
     return TwinOracle(travel, traj, scenario.jad.p_ep_m)
 
 
+@single_threaded_blas()
 def _execute(
     scenario: Scenario, tmp: Path, progress: bool, oracle: TwinOracle | None = None
 ) -> dict[str, Any]:
-    """One simulation with its estimator (and controller), all files written into ``tmp``."""
+    """One simulation with its estimator (and controller), all files written into ``tmp``;
+    BLAS at one thread meanwhile (:func:`~jadsumo.threads.single_threaded_blas`)."""
     wall0 = time.perf_counter()
     outputs = SumoOutputs(tmp / SUMO_DIR, scenario.output.fcd_period_s)
     outputs.folder.mkdir()
@@ -239,6 +242,7 @@ def estimate_scenario(run_dir: Path, method: str, overrides: list[str]) -> Scena
     return load_scenario(run_dir / "scenario.toml", [*overrides, f"estimation.method='{method}'"])
 
 
+@single_threaded_blas()
 def estimate_run(
     run_dir: Path,
     method: str,

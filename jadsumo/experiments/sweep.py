@@ -34,7 +34,13 @@ import pandas as pd
 
 from jadsumo.experiments.executors import Executor, Result, Run, by_name
 from jadsumo.experiments.grid import Plan, SweepError
-from jadsumo.rundir import OutputRefused, claim_output, claim_sweep_dir, pid_alive, write_atomic
+from jadsumo.rundir import (
+    OutputRefused,
+    claim_collection_dir,
+    claim_output,
+    pid_alive,
+    write_atomic,
+)
 from jadsumo.scenario.errors import ScenarioError
 from jadsumo.scenario.loading import first_difference, load_scenario
 
@@ -196,7 +202,7 @@ def execute(p: Plan, out_dir: Path, executor: Executor, progress: bool = True) -
     ]
     results: list[Result] = []
     if todo:
-        claim_sweep_dir(out_dir)
+        claim_collection_dir(out_dir)
         with sweep_lock(out_dir):
             results = executor.map(todo, out_dir, progress)
     for r in results:

@@ -64,6 +64,7 @@ REFUSED = [
     (["net", "--out", "."], "--out '.': is (or holds) the current directory"),
     (["sweep", "grid.toml", "--out", "."], "--out '.': is (or holds) the current directory"),
     (["paper", "--out", "."], "--out '.': is (or holds) the current directory"),
+    (["estimators", "--out", "."], "--out '.': is (or holds) the current directory"),
     # a folder of the user's (files, a git repository): never, not even with --force
     (["run", "ci-breakdown", "--out", "mystudy"], "--out 'mystudy': exists and holds files"),
     (["run", "ci-breakdown", "--out", "mystudy", "--force"], "exists and holds files"),
@@ -74,6 +75,7 @@ REFUSED = [
     (["net", "--out", "mystudy", "--force"], "exists and holds files that jadsumo did not"),
     (["sweep", "grid.toml", "--out", "mystudy"], "--out 'mystudy': exists and holds files"),
     (["paper", "--out", "mystudy"], "--out 'mystudy': exists and holds files"),
+    (["estimators", "--out", "mystudy"], "--out 'mystudy': exists and holds files"),
     (["estimate", "RUN", "--out", "mystudy"], "--out 'mystudy': exists and holds files"),
     (["estimate", "RUN", "--out", "mystudy", "--force"], "exists and holds files"),
     # a file, or a path through a file
@@ -98,6 +100,9 @@ REFUSED = [
     (["run", "ci-breakdown", "--out", "NET/run"], "lies inside the jadsumo net directory"),
     (["net", "--out", "RUN"], "--out 'RUN': is a jadsumo run directory, not a net directory"),
     (["sweep", "grid.toml", "--out", "RUN"], "is a jadsumo run directory, not a sweep directory"),
+    (["estimators", "--out", "RUN"], "is a jadsumo run directory, not an estimators directory"),
+    (["estimators", "--out", "RUN/est"], "lies inside the jadsumo run directory"),
+    (["estimators", "--out", "SWEEP"], "is a jadsumo sweep directory, not an estimators"),
     (["run", "ci-breakdown", "--out", "SWEEP"], "is a jadsumo sweep directory, not a run"),
     (["run", "ci-breakdown", "--out", "NET", "--force"], "is a jadsumo net directory, not a run"),
     (["estimate", "RUN", "--out", "NET"], "is a jadsumo net directory, not an estimate"),

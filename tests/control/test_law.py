@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import warnings
 
 import numpy as np
 import pytest
@@ -75,6 +76,10 @@ def test_equilibrium_speed_branches() -> None:
     assert v1[10] == pytest.approx(w * (PAPER_RHO_JAM - 0.06) / 0.06, rel=1e-12)
     with pytest.raises(ValueError, match="n_cells = 4"):
         equilibrium_speed(np.zeros(3), THETA, grid)
+    # a subnormal density (an estimate's near-empty cell): free flow, without an overflow warning
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        np.testing.assert_array_equal(equilibrium_speed(np.full(4, 5e-324), THETA, grid), 20.0)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -13,6 +13,7 @@ from jadsumo.estimation.ctm import (
     CTMGrid,
     capacity,
     ctm_step,
+    ensemble_fluxes,
     fluxes,
     receiving,
     sending,
@@ -236,3 +237,20 @@ def test_jacobian_inflow_limited_by_cell0_supply() -> None:
     rho_next, bands = ctm_step_jacobian(rho, THETA, GRID, 1.0)
     np.testing.assert_array_equal(rho_next, _step_x(x, 1.0)[: GRID.n_cells])
     np.testing.assert_array_equal(bands.dense(), jac)
+
+
+def test_ensemble_fluxes_are_the_fluxes_of_every_member() -> None:
+    """Row k of :func:`ensemble_fluxes` is ``fluxes`` of member k, to the bit, over states and
+    parameters that take every branch (free, congested, sag cells, inflow above supply)."""
+    rng = np.random.default_rng(3)
+    rho = rng.uniform(0.0, GRID.rho_jam_vpm, (25, GRID.n_cells))
+    theta = np.column_stack(
+        [rng.uniform(20.0, 33.0, 25), rng.uniform(18.0, 28.0, 25) * VEH_KM,
+         rng.uniform(12.0, 22.0, 25) * VEH_KM]
+    )  # fmt: skip
+    for inflow in (0.0, 0.4, 5.0):
+        f = ensemble_fluxes(rho, theta, GRID, inflow)
+        for k in range(25):
+            np.testing.assert_array_equal(f[k], fluxes(rho[k], theta[k], GRID, inflow))
+    with pytest.raises(ValueError, match="inflow_vps"):
+        ensemble_fluxes(rho, theta, GRID, -1.0)

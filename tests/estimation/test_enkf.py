@@ -150,3 +150,37 @@ def test_periodic_estimation_builds_the_enkf_from_the_scenario() -> None:
     est.period(120.0, np.full(m, np.nan), np.full(m, np.nan))  # a dead period: skipped
     assert est.estimator.n_analyses == 1 and len(est.records) == 2
     assert np.all(np.isfinite(est.estimator.covariance))
+
+
+def test_the_batched_forecast_is_filterpys_predict_member_by_member() -> None:
+    """Without process noise, one forecast of the whole ensemble equals filterpy's own
+    ``predict`` (``fx`` member by member) to the bit, on a congested start with varied θ so
+    that every branch of the fluxes (sending, receiving, the sag cells) is taken; the loop sums
+    D too. With noise, the members' deviation from the noise-free step has the sd of Q."""
+    cfg = dataclasses.replace(LINEAR, ensemble_size=40, v_fr_init_sd_mps=2.0,
+                              rho_cr_init_sd_vpm=2.0 * VEH_KM)  # fmt: skip
+    rho0 = np.concatenate([np.full(10, 15.0), np.full(10, 60.0)]) * VEH_KM
+    a = EnKFEstimator(SMALL, THETA, SMALL_LOOPS, cfg, rho0)
+    b = EnKFEstimator(SMALL, THETA, SMALL_LOOPS, cfg, rho0)
+    np.testing.assert_array_equal(a.filter.sigmas, b.filter.sigmas)
+    for est in (a, b):
+        est._q_sd = np.zeros_like(est._q_sd)
+        est.filter.Q = np.zeros_like(est.filter.Q)
+    for _ in range(3):
+        a.forecast(INFLOW)
+        b._inflow_or_last(INFLOW)
+        with b._own_rng():
+            b.filter.predict()  # filterpy: each member's fx, then N(0, 0)
+        b._n_acc += 1
+        b._clamp()
+        np.testing.assert_array_equal(a.filter.sigmas, b.filter.sigmas)
+    assert np.ptp(a.filter.sigmas[:, SMALL.n_cells + 3 :], axis=0).max() > 0  # D accumulates
+    noisy = EnKFEstimator(SMALL, THETA, SMALL_LOOPS, cfg, rho0 + 0.0)
+    quiet = EnKFEstimator(SMALL, THETA, SMALL_LOOPS, cfg, rho0 + 0.0)
+    quiet._q_sd = np.zeros_like(quiet._q_sd)
+    noisy.forecast(INFLOW)
+    quiet.forecast(INFLOW)
+    n = SMALL.n_cells
+    dev = (noisy.filter.sigmas - quiet.filter.sigmas)[:, :n] / noisy._q_sd[:n]
+    assert abs(dev.std() - 1.0) < 0.05, dev.std()  # 800 draws: sd of the sd ≈ 0.025
+    assert np.all(noisy.filter.sigmas[:, n + 3 :] == quiet.filter.sigmas[:, n + 3 :])
