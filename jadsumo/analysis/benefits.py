@@ -18,6 +18,12 @@ from matplotlib.figure import Figure
 from jadsumo.analysis.replication import Interval, finite_or_nan, mean_interval
 
 DELTA_CMAP = "BrBG"  # ΔATT, signed, centred on 0: a colour-blind-safe diverging map
+#: Fig. 6's colours, one meaning each: the bars without / with DA (Okabe-Ito grey and blue),
+#: and the labels of a significant deterioration and of DA improving less than no DA (Okabe-Ito
+#: vermillion and reddish purple), none of them used for anything else in the figure
+BAR_COLOURS = {False: "#999999", True: "#0072B2"}
+WORSE_COLOUR = "#D55E00"
+DA_LESS_COLOUR = "#CC79A7"
 
 WIDTH = 0.38
 
@@ -38,8 +44,9 @@ def benefits_chart(summary: pd.DataFrame, threshold_s: float = -6.0) -> Figure:
 
     ``summary``: one row per run with ``case`` (or ``base_case`` for runs replicated over
     seeds, with ``seed``), ``delta_att_s`` and ``delta_afc_ml``; case names end in ``-da`` or
-    ``-noda``. Red labels: a significant deterioration (mean ΔATT below ``threshold_s``);
-    orange labels: with DA the mean benefit is smaller than without DA.
+    ``-noda``. Bars in :data:`BAR_COLOURS`; labels in :data:`WORSE_COLOUR`: a significant
+    deterioration (mean ΔATT below ``threshold_s``, the dashed line of the same colour);
+    in :data:`DA_LESS_COLOUR`: with DA the mean benefit is smaller than without DA.
     """
     key = "base_case" if "base_case" in summary.columns else "case"
     fig = Figure(figsize=(11, 4.5), layout="constrained")
@@ -55,19 +62,19 @@ def benefits_chart(summary: pd.DataFrame, threshold_s: float = -6.0) -> Figure:
             values = [case_values(summary, f"{g}-{'da' if da else 'noda'}", col) for g in groups]
             stats[da] = [mean_interval(v) for v in values]
             n_seeds = max([n_seeds, *(iv.n for iv in stats[da])])
-            _bars(ax, x + (k - 0.5) * WIDTH, values, stats[da], label, f"C{k}")
+            _bars(ax, x + (k - 0.5) * WIDTH, values, stats[da], label, BAR_COLOURS[da])
         _labels(ax, x, stats, col, threshold_s)
         ax.axhline(0, color="k", lw=0.6)
         if col == "delta_att_s":
-            ax.axhline(threshold_s, color="red", lw=0.6, ls="--")
+            ax.axhline(threshold_s, color=WORSE_COLOUR, lw=0.6, ls="--")
         ax.set_xticks(x, [g.removeprefix("paper-") for g in groups])
         ax.set_ylabel(f"{'ΔATT' if col == 'delta_att_s' else 'ΔAFC (VT-Micro)'} [{unit}]")
         ax.grid(alpha=0.3, axis="y")
     axes[0].legend(fontsize=8)
     over = f"\nmean over {n_seeds} seeds, 95 % interval, dots: the seeds" if n_seeds > 1 else ""
     fig.suptitle(
-        "Benefits of JAD without and with DA (red: significant deterioration; "
-        f"orange: DA improves less than no DA){over}"
+        "Benefits of JAD without and with DA (vermillion label: significant deterioration; "
+        f"purple label: DA improves less than no DA){over}"
     )
     return fig
 
@@ -100,9 +107,9 @@ def _labels(
                 continue
             colour = "k"
             if col == "delta_att_s" and v < threshold_s:
-                colour = "red"
+                colour = WORSE_COLOUR
             elif da and np.isfinite(stats[False][i].mean) and v < stats[False][i].mean:
-                colour = "orange"
+                colour = DA_LESS_COLOUR
             reach = iv.half_width if iv.has_interval else 0.0
             y = v + reach if v >= 0 else v - reach
             ax.annotate(

@@ -57,3 +57,31 @@ def test_one_seed_is_bars_only() -> None:
     old = summary.drop(columns=["base_case", "seed"]).assign(case=summary["base_case"])
     again = sorted(b.get_height() for b in benefits_chart(old).axes[0].patches)
     assert again == pytest.approx(heights)
+
+
+def test_one_meaning_per_colour() -> None:
+    """The bars' two colours (without / with DA) are never a label's; a label is black, or
+    vermillion for a mean ΔATT below the −6 s line (drawn in the same colour), or purple where
+    DA's mean is below no DA's, and each of these for exactly the bars that qualify."""
+    from matplotlib.colors import to_hex
+
+    from jadsumo.analysis.benefits import BAR_COLOURS, DA_LESS_COLOUR, WORSE_COLOUR
+
+    summary = _summary([101, 102, 103])
+    summary.loc[summary["base_case"] == "paper-proper-da", "delta_att_s"] -= 3.0  # DA below
+    ax = benefits_chart(summary).axes[0]
+    bar_colours = {to_hex(b.get_facecolor()) for b in ax.patches}
+    assert bar_colours == {to_hex(c) for c in BAR_COLOURS.values()}
+    labels = {t.get_text(): to_hex(t.get_color()) for t in ax.texts}
+    assert not set(labels.values()) & bar_colours
+    means = summary.groupby("base_case")["delta_att_s"].mean()
+    for case, mean in means.items():
+        want = "#000000"
+        if mean < -6.0:
+            want = WORSE_COLOUR.lower()
+        elif str(case).endswith("-da") and mean < means[str(case).replace("-da", "-noda")]:
+            want = DA_LESS_COLOUR.lower()
+        assert labels[f"{mean:.1f}"] == want, case
+    assert set(labels.values()) == {"#000000", WORSE_COLOUR.lower(), DA_LESS_COLOUR.lower()}
+    dashed = [ln for ln in ax.get_lines() if ln.get_linestyle() == "--"]
+    assert [to_hex(ln.get_color()) for ln in dashed] == [WORSE_COLOUR.lower()]
