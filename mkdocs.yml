@@ -1,6 +1,5 @@
 site_name: jadsumo
 site_description: SUMO co-simulation of jam-absorption driving with data assimilation
-repo_url: https://github.com/jadsumo/jadsumo
 edit_uri: ""
 strict: true
 

@@ -56,3 +56,25 @@ def test_the_readme_starts_with_the_two_commands_and_ci_runs_the_test_command() 
     ci = (ROOT / ".ci" / "run").read_text("utf-8")
     assert "\nuv run pytest\n" in ci
     assert "mkdocs build --strict" in ci
+
+
+def test_the_citation_file_names_the_paper_and_the_software() -> None:
+    """CITATION.cff parses, cites the implemented paper with its four authors, year and arXiv
+    DOI (the .tex's title and authors), and the software with its licence."""
+    import yaml
+
+    doc = yaml.safe_load((ROOT / "CITATION.cff").read_text("utf-8"))
+    assert doc["cff-version"] == "1.2.0" and doc["type"] == "software" and doc["license"] == "MIT"
+    paper = doc["preferred-citation"]
+    tex = ROOT.parent / "shared" / "paper" / "jad-with-data-assimilation.tex"
+    assert paper["title"] == "Jam-absorption driving with data assimilation"
+    assert [a["family-names"] for a in paper["authors"]] == [
+        "Li",
+        "Nishi",
+        "Yanagisawa",
+        "Nishinari",
+    ]
+    if tex.is_file():  # the paper's source, beside the repository on the development machine
+        text = tex.read_text("utf-8")
+        assert all(a["given-names"] + " " + a["family-names"] in text for a in paper["authors"])
+    assert paper["year"] == 2024 and paper["doi"] == "10.48550/arXiv.2409.03968"
