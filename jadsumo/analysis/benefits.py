@@ -24,6 +24,17 @@ DELTA_CMAP = "BrBG"  # ΔATT, signed, centred on 0: a colour-blind-safe divergin
 BAR_COLOURS = {False: "#999999", True: "#0072B2"}
 WORSE_COLOUR = "#D55E00"
 DA_LESS_COLOUR = "#CC79A7"
+#: the sensitivity chart's mark of each outcome (one letter each, "no-jam" and "not-engaged"
+#: apart), and what the chart's title says they mean
+OUTCOME_MARKS: dict[str, tuple[str, str]] = {
+    "proper": ("P", "proper"),
+    "under": ("U", "under"),
+    "over": ("O", "over"),
+    "no-jam": ("J", "no jam to absorb"),
+    "not-engaged": ("E", "not engaged"),
+    "not-dispatched": ("D", "not dispatched"),
+    "none": ("-", "AbV did not reach p_ep"),
+}
 
 WIDTH = 0.38
 
@@ -125,8 +136,9 @@ def _labels(
 def sensitivity_chart(summary: pd.DataFrame, threshold_s: float = -6.0) -> Figure:
     """ΔATT over the grid of initial v_fr × ρ_cr,sag, without and with DA (one row per ρ_cr,nor).
 
-    Each cell shows ΔATT [s/veh] and the outcome's initial (P proper, U under, O over); red
-    text marks a significant deterioration (ΔATT below ``threshold_s``).
+    Each cell shows ΔATT [s/veh] and the outcome's mark (:data:`OUTCOME_MARKS`, the title
+    lists them); text in :data:`WORSE_COLOUR` marks a significant deterioration (ΔATT below
+    ``threshold_s``).
     """
     cols = ["v_fr_ini_mps", "rho_cr_nor_ini_veh_km", "rho_cr_sag_ini_veh_km"]
     rows = summary.dropna(subset=cols)
@@ -149,11 +161,11 @@ def sensitivity_chart(summary: pd.DataFrame, threshold_s: float = -6.0) -> Figur
                 j = v_levels.index(getattr(row, cols[0]))
                 value = row.delta_att_s
                 grid[i, j] = np.nan if value is None else float(value)
-                outcome = str(row.outcome)[:1].upper() if isinstance(row.outcome, str) else "?"
+                outcome = OUTCOME_MARKS.get(str(row.outcome), ("?", ""))[0]
                 text = "n/a" if not np.isfinite(grid[i, j]) else f"{grid[i, j]:.1f}"
                 bad = np.isfinite(grid[i, j]) and grid[i, j] < threshold_s
                 ax.text(j, i, f"{text}\n{outcome}", ha="center", va="center", fontsize=9,
-                        color="#c00000" if bad else "k",
+                        color=WORSE_COLOUR if bad else "k",
                         weight="bold" if bad else "normal")  # fmt: skip
             image = ax.imshow(
                 grid, cmap=DELTA_CMAP, norm=norm, origin="lower", aspect="auto", alpha=0.55
@@ -165,5 +177,6 @@ def sensitivity_chart(summary: pd.DataFrame, threshold_s: float = -6.0) -> Figur
             ax.set_title(f"{'with' if da else 'without'} DA, initial ρ_cr,nor = {nor:g} veh/km")
     if image is not None:
         fig.colorbar(image, ax=axes, label="ΔATT [s/veh] (positive: JAD helped)")
-    fig.suptitle("Sensitivity to the initial parameters (P proper, U under, O over)")
+    marks = ", ".join(f"{m} {text}" for m, text in OUTCOME_MARKS.values())
+    fig.suptitle(f"Sensitivity to the initial parameters\n({marks}; most frequent over the seeds)")
     return fig

@@ -85,3 +85,39 @@ def test_one_meaning_per_colour() -> None:
     assert set(labels.values()) == {"#000000", WORSE_COLOUR.lower(), DA_LESS_COLOUR.lower()}
     dashed = [ln for ln in ax.get_lines() if ln.get_linestyle() == "--"]
     assert [to_hex(ln.get_color()) for ln in dashed] == [WORSE_COLOUR.lower()]
+
+
+def test_the_sensitivity_chart_marks_every_outcome_apart_one_label_per_cell() -> None:
+    from typing import get_args
+
+    from matplotlib.colors import to_hex
+
+    from jadsumo.analysis.benefits import OUTCOME_MARKS, WORSE_COLOUR, sensitivity_chart
+    from jadsumo.analysis.outcome import RunOutcome
+
+    assert set(OUTCOME_MARKS) == set(get_args(RunOutcome))
+    assert len({m for m, _ in OUTCOME_MARKS.values()}) == len(OUTCOME_MARKS)  # one letter each
+    outcomes = list(OUTCOME_MARKS)
+    rows, k = [], 0
+    for da in (False, True):
+        for v in (24.0, 27.0, 30.0):
+            for sag in (15.0, 18.0, 21.0):
+                rows.append({"v_fr_ini_mps": v, "rho_cr_nor_ini_veh_km": 23.0,
+                             "rho_cr_sag_ini_veh_km": sag, "da": da,
+                             "delta_att_s": -10.0 + 2 * k, "outcome": outcomes[k % 7]})  # fmt: skip
+                k += 1
+    fig = sensitivity_chart(pd.DataFrame(rows))
+    assert all(text in fig.texts[0].get_text() for _, text in OUTCOME_MARKS.values())
+    for ax, da in zip(fig.axes[:2], (False, True), strict=True):
+        labels = [t for t in ax.texts]
+        assert len(labels) == 9
+        assert len({t.get_position() for t in labels}) == 9  # no two labels on one cell
+        for t in labels:
+            j, i = t.get_position()
+            row = next(r for r in rows if r["da"] == da and r["v_fr_ini_mps"] == (24, 27, 30)[j]
+                       and r["rho_cr_sag_ini_veh_km"] == (15, 18, 21)[i])  # fmt: skip
+            value, mark = t.get_text().split("\n")
+            assert float(value) == row["delta_att_s"]
+            assert mark == OUTCOME_MARKS[row["outcome"]][0]
+            bad = row["delta_att_s"] < -6.0
+            assert to_hex(t.get_color()) == (WORSE_COLOUR.lower() if bad else "#000000")
