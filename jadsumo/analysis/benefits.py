@@ -9,6 +9,8 @@ matplotlib Figure (no file I/O).
 
 from __future__ import annotations
 
+import textwrap
+
 import numpy as np
 import pandas as pd
 from matplotlib.axes import Axes
@@ -126,6 +128,8 @@ def _labels(
             ax.annotate(
                 f"{v:.1f}",
                 (x[i] + (k - 0.5) * WIDTH, y),
+                xytext=(0, 3 if v >= 0 else -3),  # clear of the error bar's cap
+                textcoords="offset points",
                 ha="center",
                 va="bottom" if v >= 0 else "top",
                 fontsize=8,
@@ -178,5 +182,6 @@ def sensitivity_chart(summary: pd.DataFrame, threshold_s: float = -6.0) -> Figur
     if image is not None:
         fig.colorbar(image, ax=axes, label="ΔATT [s/veh] (positive: JAD helped)")
     marks = ", ".join(f"{m} {text}" for m, text in OUTCOME_MARKS.values())
-    fig.suptitle(f"Sensitivity to the initial parameters\n({marks}; most frequent over the seeds)")
+    legend = textwrap.fill(f"({marks}; the most frequent outcome over the seeds)", 80)
+    fig.suptitle(f"Sensitivity to the initial parameters\n{legend}", fontsize=10)
     return fig

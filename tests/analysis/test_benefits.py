@@ -107,7 +107,8 @@ def test_the_sensitivity_chart_marks_every_outcome_apart_one_label_per_cell() ->
                              "delta_att_s": -10.0 + 2 * k, "outcome": outcomes[k % 7]})  # fmt: skip
                 k += 1
     fig = sensitivity_chart(pd.DataFrame(rows))
-    assert all(text in fig.texts[0].get_text() for _, text in OUTCOME_MARKS.values())
+    title = " ".join(fig.texts[0].get_text().split())  # wrapped over lines
+    assert all(f"{m} {text}" in title for m, text in OUTCOME_MARKS.values())
     for ax, da in zip(fig.axes[:2], (False, True), strict=True):
         labels = [t for t in ax.texts]
         assert len(labels) == 9
