@@ -32,9 +32,10 @@ version may fuse each multiply-add into one FMA (``fastmath={"contract"}``, on t
 only: ~10 % of its cost) and uses the C library's ``exp``, so the two differ by a few units in
 the last place: < 1e-14 relative (tested).
 
-Numba cache: ``cache=True`` keys the cached machine code of :mod:`jadsumo.truth.kernel` on
-``kernel.py`` alone. After editing this file (coefficients or :func:`vt_micro_rate_scalar`),
-touch ``kernel.py`` or clear ``jadsumo/__pycache__`` so that the kernel is recompiled.
+Numba cache: the cached machine code of every compiled function (the kernel that calls
+:func:`vt_micro_rate_scalar` included) is stamped with the contents of this file and of the
+other compiled sources (:data:`jadsumo.numeric.COMPILED_SOURCES`): after an edit here the
+next process recompiles them, it never runs the old coefficients.
 """
 
 from __future__ import annotations
@@ -42,7 +43,6 @@ from __future__ import annotations
 import math
 from typing import cast, overload
 
-import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -122,7 +122,7 @@ def vt_micro_rate(v_mps: ArrayLike, a_mps2: ArrayLike) -> float | NDArray[np.flo
     return out
 
 
-@numba.njit(cache=True, error_model="numpy", fastmath={"contract"})
+@njit(fastmath={"contract"})
 def vt_micro_ln_rate_scalar(v_mps: float, a_mps2: float) -> float:
     """ln F of the VT-Micro fuel rate of one vehicle (numba; also callable from Python).
 

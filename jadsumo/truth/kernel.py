@@ -33,10 +33,10 @@ The fuel is not part of the bit-for-bit contract: it agrees with the numpy
 :func:`jadsumo.truth.fuel.vt_micro_rate` to < 1e-14 relative (FMA contraction inside the fuel
 polynomial only, the C library's ``exp``). Computing it changes no other output.
 
-The first call compiles the kernel (a few seconds); ``cache=True`` stores the machine code in
-``jadsumo/__pycache__`` (or ``$NUMBA_CACHE_DIR``), so later processes only load it. numba keys
-that cache on this file only: after editing :mod:`jadsumo.truth.fuel`, touch this file (or clear the
-cache) so that the kernel is recompiled with the new fuel model.
+The first call compiles the kernel (a few seconds); the machine code is stored in
+``jadsumo/truth/__pycache__`` (or ``$NUMBA_CACHE_DIR``), so later processes only load it, until
+this file, :mod:`jadsumo.truth.fuel` or another compiled source changes
+(:func:`jadsumo.numeric.njit`): an edited fuel model is never run from a stale cache.
 """
 
 from __future__ import annotations
