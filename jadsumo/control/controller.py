@@ -19,8 +19,12 @@ equilibrium speed is below :data:`~jadsumo.control.forecast.JAM_SPEED_MPS`), and
 reaches p_ep within the horizon delayed by at least ``jad.trigger_delay_s`` against free flow
 at the estimated v_fr, ``t_ep − t − p_ep/v_fr >= trigger_delay_s``: a vehicle entering now
 meets the jam on its way to p_ep, and the jam is predicted to clear within the horizon, so there
-is something to absorb and an end time to steer for. The clock then makes the first vehicle
-to enter the AbV (:attr:`JADController.dispatched_s`).
+is something to absorb and an end time to steer for. With ``jad.trigger_confirm = "loop"`` it
+fires only if, besides, the latest period's loop data show a jam at a loop on the same stretch
+(a loop on the upstream boundary of one of those cells, each measuring the cell downstream):
+its speed q·L_eff/o below the same 15 m/s (:mod:`jadsumo.control.confirm`); ``"none"`` (the
+default) asks the estimate alone. The clock then makes the first vehicle to enter the AbV
+(:attr:`JADController.dispatched_s`).
 
 Sequential JAD (``jad.mode = "sequential"``): once the current AbV has finished its slow-in
 (passed p_jen) and passed ``jad.release_m`` (or left the road), the trigger is checked again
@@ -30,7 +34,8 @@ its carried shadow and t_ep from the latest estimate). With ``release_m >= p_jen
 AbV is on the slow-in section at a time; the earlier ones drive by IDM+ (fast-out).
 
 The oracle (``jad.prediction = "oracle"``, :class:`~jadsumo.control.oracle.TwinOracle`): the
-trigger and every t_ep come from the twin's true traffic instead of the estimate.
+trigger's delay and every t_ep come from the twin's true traffic instead of the estimate (a
+loop confirmation, if asked for, still reads the run's own loops).
 
 The law's parameters are the scenario's ``[jad]``; its desired speed is the one in force at the
 control step (:func:`jadsumo.truth.drivers.driver_at`: ``driver.v_des_mps``, or a later
@@ -46,6 +51,7 @@ import numpy as np
 import pandas as pd
 
 from jadsumo.control.abv_plan import ABV_ID, AbVPlan, Prediction, Walk
+from jadsumo.control.confirm import loops_show_jam
 from jadsumo.control.forecast import JAM_SPEED_MPS, equilibrium_speed, predict_states
 from jadsumo.control.law import Fallback, Mode, abv_acceleration
 from jadsumo.control.oracle import TwinOracle
@@ -195,16 +201,36 @@ class JADController:
         least ``jad.trigger_delay_s`` on its way to p_ep (see the module docstring)."""
         delay = self._oracle_delay(t_s) if self.oracle is not None else self._estimate_delay(t_s)
         self.trigger_rows.append((t_s, math.nan if delay is None else delay))
-        if delay is not None and delay >= self.jad.trigger_delay_s:
+        if delay is not None and delay >= self.jad.trigger_delay_s and self._loops_confirm():
             self.plans.append(AbVPlan(len(self.plans) + 1, t_s, delay))
+
+    def _jam_cells(self) -> slice:
+        """The cells the trigger looks for a jam in: from the one holding p_jst to the one
+        starting at p_ep."""
+        edges = self.est.grid.edges_m
+        lo, hi = np.searchsorted(edges, [self.jad.p_jst_m, self.jad.p_ep_m], side="right")
+        return slice(max(int(lo) - 1, 0), int(hi))
+
+    def _loops_confirm(self) -> bool:
+        """Whether the loops confirm the jam (``jad.trigger_confirm``; always with "none"):
+        the latest period's speed q·L_eff/o at a loop measuring one of the trigger's cells is
+        below the jam speed (:func:`jadsumo.control.confirm.loops_show_jam`)."""
+        if self.jad.trigger_confirm == "none":
+            return True
+        est = self.est
+        if est.last_flow_vps is None or est.last_occupancy is None:
+            return False  # no loop data yet
+        cells = est.layout.occupancy_cell(est.grid.n_cells)
+        jam = self._jam_cells()
+        on = (cells >= jam.start) & (cells < jam.stop)
+        return loops_show_jam(est.last_flow_vps[on], est.last_occupancy[on], est.layout.l_eff_m)
 
     def _estimate_delay(self, t_s: float) -> float | None:
         """The estimate's delay of a vehicle entering now: None if the estimate shows no jam
         between p_jst and p_ep, or the shadow from the entrance does not reach p_ep."""
         est, grid = self.est.estimator, self.est.grid
         theta = est.theta
-        lo, hi = np.searchsorted(grid.edges_m, [self.jad.p_jst_m, self.jad.p_ep_m], side="right")
-        v_now = equilibrium_speed(est.densities, theta, grid)[max(lo - 1, 0) : hi]
+        v_now = equilibrium_speed(est.densities, theta, grid)[self._jam_cells()]
         if not (v_now < JAM_SPEED_MPS).any():  # the estimate shows no jam on the way to p_ep
             return None
         res = self._walk(0.0, None, t_s)

@@ -67,6 +67,11 @@ class PeriodicEstimation:
         self.forecasts_per_period = round(scenario.detectors.period_s / scenario.ctm.step_s)
         self.records: list[_Record] = []
         self.last_inflow_vps = 0.0
+        # the latest period's loop data as fed, one value per loop (NaN: missing), in SI:
+        # flow [veh/s] and time occupancy (0-1); None before the first period. The trigger's
+        # loop confirmation reads them (jad.trigger_confirm, jadsumo.control.confirm)
+        self.last_flow_vps: FloatArray | None = None
+        self.last_occupancy: FloatArray | None = None
         self.min_eig: float = np.inf  # smallest covariance eigenvalue seen at an analysis
         self.max_asym: float = 0.0  # largest |P - P^T| seen
 
@@ -74,6 +79,7 @@ class PeriodicEstimation:
         """Assimilate the loop data of the period ending at ``t_s`` (one value per loop)."""
         flow = veh_h_to_si(np.asarray(flow_veh_h, dtype=float))
         occ = pct_to_fraction(np.asarray(occupancy_pct, dtype=float))
+        self.last_flow_vps, self.last_occupancy = flow, occ
         inflow = float(flow[0])
         if np.isfinite(inflow):
             self.last_inflow_vps = inflow  # persistence for the JAD prediction

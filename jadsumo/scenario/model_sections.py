@@ -67,7 +67,8 @@ class JAD:
     ``enabled`` lets the controller drive it. ``dispatch`` says which vehicle it is: ``fixed``,
     an extra vehicle departing at ``abv_depart_s``; ``trigger``, the first vehicle of the stream
     to enter after the estimate predicts a jam that delays a vehicle entering now by at least
-    ``trigger_delay_s`` (:meth:`jadsumo.control.controller.JADController.on_period`). A JAD run
+    ``trigger_delay_s`` (and, with ``trigger_confirm = "loop"``, a loop shows the jam;
+    :meth:`jadsumo.control.controller.JADController.on_period`). A JAD run
     is paired with its no-JAD twin (same scenario with ``enabled = false``) for the true
     absorbing end time. The control law (:mod:`jadsumo.control.law`) takes this section itself
     as its parameters.
@@ -83,6 +84,9 @@ class JAD:
     dispatch: Literal["fixed", "trigger"] = "fixed"  # which vehicle is the AbV
     abv_depart_s: float = 2400.0  # the AbV's departure time (fixed dispatch)
     trigger_delay_s: float = 30.0  # predicted delay to p_ep that dispatches it (trigger)
+    # "none": the estimate alone; "loop": also a loop between p_jst and p_ep whose latest
+    # period shows a jam, speed q·L/o below 15 m/s (jadsumo.control.confirm)
+    trigger_confirm: Literal["none", "loop"] = "none"  # what else must show the jam (trigger)
     p_jst_m: float = 0.0  # JAD start: slow-in from here (eq. 17)
     p_jen_m: float = 8900.0  # JAD end: fast-out (IDM+) from here
     p_ep_m: float = 9200.0  # the absorbing end point p_ep (eq. 16)

@@ -143,6 +143,12 @@ def validate_jad(s: Scenario) -> None:
             j.trigger_delay_s,
             f"must be in [0, jad.horizon_s = {j.horizon_s:g})",
         )
+    if j.trigger_confirm != "none" and j.dispatch != "trigger":
+        fail(
+            "jad.trigger_confirm",
+            j.trigger_confirm,
+            "needs jad.dispatch = 'trigger' (it confirms the trigger's jam); 'none' otherwise",
+        )
     validate_sequence(s)
 
 

@@ -180,6 +180,14 @@ BAD: list[tuple[list[str], str]] = [
     (["jad.enabled=true"], "jad.enabled = True: needs jad.abv = true"),
     (["jad.horizon_s=0"], "jad.horizon_s = 0.0: must be in (0, 86400]"),
     (
+        ["jad.trigger_confirm='loops'"],
+        "jad.trigger_confirm: 'loops' is not allowed; choose one of 'none', 'loop'",
+    ),
+    (
+        ["jad.trigger_confirm='loop'"],  # the default's fixed dispatch has no trigger
+        "jad.trigger_confirm = 'loop': needs jad.dispatch = 'trigger'",
+    ),
+    (
         ["jad.abv=true", "jad.abv_depart_s=8000"],
         "jad.abv_depart_s = 8000.0: must be in [0, duration_s = 7200)",
     ),
