@@ -1,7 +1,7 @@
 """The trigger confirmed by a loop (``jad.trigger_confirm = "loop"``) on a short real SUMO run
 (ci-breakdown truth, seed 1): the AbV is dispatched at a period whose fed loop data show a jam
-between p_jst and p_ep, never before the first such period (the estimate alone fires at 840 s
-here, the loops first read below 15 m/s at 1 080 s)."""
+between p_jst and p_ep, never before the first such period. (At a 0.1-s truth step the
+estimate alone fired at 840 s here, the loops first read below 15 m/s at 1 080 s.)"""
 
 from __future__ import annotations
 
@@ -49,7 +49,6 @@ def test_the_abv_goes_when_a_loop_confirms_the_jam(confirmed_run: Path) -> None:
     assert t_fire in jammed_periods(confirmed_run)
     # until the AbV enters, the run and its twin are one truth: the twin's first jammed period
     # is the first at which the loops could confirm
-    first = jammed_periods(confirmed_run / "twin")[0]
-    assert first == 1080.0 and t_fire >= first
+    assert t_fire >= jammed_periods(confirmed_run / "twin")[0]
     assert m["abv_min_speed_nj_mps"] < JAM_SPEED_MPS  # its twin met the jam
     assert m["collisions"] == 0 and m["n_not_inserted"] == 0
