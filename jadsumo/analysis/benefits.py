@@ -9,6 +9,8 @@ matplotlib Figure (no file I/O).
 
 from __future__ import annotations
 
+import textwrap
+
 import numpy as np
 import pandas as pd
 from matplotlib.axes import Axes
@@ -18,6 +20,23 @@ from matplotlib.figure import Figure
 from jadsumo.analysis.replication import Interval, finite_or_nan, mean_interval
 
 DELTA_CMAP = "BrBG"  # ΔATT, signed, centred on 0: a colour-blind-safe diverging map
+#: Fig. 6's colours, one meaning each: the bars without / with DA (Okabe-Ito grey and blue),
+#: and the labels of a significant deterioration and of DA improving less than no DA (Okabe-Ito
+#: vermillion and reddish purple), none of them used for anything else in the figure
+BAR_COLOURS = {False: "#999999", True: "#0072B2"}
+WORSE_COLOUR = "#D55E00"
+DA_LESS_COLOUR = "#CC79A7"
+#: the sensitivity chart's mark of each outcome (one letter each, "no-jam" and "not-engaged"
+#: apart), and what the chart's title says they mean
+OUTCOME_MARKS: dict[str, tuple[str, str]] = {
+    "proper": ("P", "proper"),
+    "under": ("U", "under"),
+    "over": ("O", "over"),
+    "no-jam": ("J", "no jam to absorb"),
+    "not-engaged": ("E", "not engaged"),
+    "not-dispatched": ("D", "not dispatched"),
+    "none": ("-", "AbV did not reach p_ep"),
+}
 
 WIDTH = 0.38
 
@@ -38,8 +57,9 @@ def benefits_chart(summary: pd.DataFrame, threshold_s: float = -6.0) -> Figure:
 
     ``summary``: one row per run with ``case`` (or ``base_case`` for runs replicated over
     seeds, with ``seed``), ``delta_att_s`` and ``delta_afc_ml``; case names end in ``-da`` or
-    ``-noda``. Red labels: a significant deterioration (mean ΔATT below ``threshold_s``);
-    orange labels: with DA the mean benefit is smaller than without DA.
+    ``-noda``. Bars in :data:`BAR_COLOURS`; labels in :data:`WORSE_COLOUR`: a significant
+    deterioration (mean ΔATT below ``threshold_s``, the dashed line of the same colour);
+    in :data:`DA_LESS_COLOUR`: with DA the mean benefit is smaller than without DA.
     """
     key = "base_case" if "base_case" in summary.columns else "case"
     fig = Figure(figsize=(11, 4.5), layout="constrained")
@@ -55,19 +75,19 @@ def benefits_chart(summary: pd.DataFrame, threshold_s: float = -6.0) -> Figure:
             values = [case_values(summary, f"{g}-{'da' if da else 'noda'}", col) for g in groups]
             stats[da] = [mean_interval(v) for v in values]
             n_seeds = max([n_seeds, *(iv.n for iv in stats[da])])
-            _bars(ax, x + (k - 0.5) * WIDTH, values, stats[da], label, f"C{k}")
+            _bars(ax, x + (k - 0.5) * WIDTH, values, stats[da], label, BAR_COLOURS[da])
         _labels(ax, x, stats, col, threshold_s)
         ax.axhline(0, color="k", lw=0.6)
         if col == "delta_att_s":
-            ax.axhline(threshold_s, color="red", lw=0.6, ls="--")
+            ax.axhline(threshold_s, color=WORSE_COLOUR, lw=0.6, ls="--")
         ax.set_xticks(x, [g.removeprefix("paper-") for g in groups])
         ax.set_ylabel(f"{'ΔATT' if col == 'delta_att_s' else 'ΔAFC (VT-Micro)'} [{unit}]")
         ax.grid(alpha=0.3, axis="y")
     axes[0].legend(fontsize=8)
     over = f"\nmean over {n_seeds} seeds, 95 % interval, dots: the seeds" if n_seeds > 1 else ""
     fig.suptitle(
-        "Benefits of JAD without and with DA (red: significant deterioration; "
-        f"orange: DA improves less than no DA){over}"
+        "Benefits of JAD without and with DA (vermillion label: significant deterioration; "
+        f"purple label: DA improves less than no DA){over}"
     )
     return fig
 
@@ -100,14 +120,16 @@ def _labels(
                 continue
             colour = "k"
             if col == "delta_att_s" and v < threshold_s:
-                colour = "red"
+                colour = WORSE_COLOUR
             elif da and np.isfinite(stats[False][i].mean) and v < stats[False][i].mean:
-                colour = "orange"
+                colour = DA_LESS_COLOUR
             reach = iv.half_width if iv.has_interval else 0.0
             y = v + reach if v >= 0 else v - reach
             ax.annotate(
                 f"{v:.1f}",
                 (x[i] + (k - 0.5) * WIDTH, y),
+                xytext=(0, 3 if v >= 0 else -3),  # clear of the error bar's cap
+                textcoords="offset points",
                 ha="center",
                 va="bottom" if v >= 0 else "top",
                 fontsize=8,
@@ -118,8 +140,9 @@ def _labels(
 def sensitivity_chart(summary: pd.DataFrame, threshold_s: float = -6.0) -> Figure:
     """ΔATT over the grid of initial v_fr × ρ_cr,sag, without and with DA (one row per ρ_cr,nor).
 
-    Each cell shows ΔATT [s/veh] and the outcome's initial (P proper, U under, O over); red
-    text marks a significant deterioration (ΔATT below ``threshold_s``).
+    Each cell shows ΔATT [s/veh] and the outcome's mark (:data:`OUTCOME_MARKS`, the title
+    lists them); text in :data:`WORSE_COLOUR` marks a significant deterioration (ΔATT below
+    ``threshold_s``).
     """
     cols = ["v_fr_ini_mps", "rho_cr_nor_ini_veh_km", "rho_cr_sag_ini_veh_km"]
     rows = summary.dropna(subset=cols)
@@ -142,11 +165,11 @@ def sensitivity_chart(summary: pd.DataFrame, threshold_s: float = -6.0) -> Figur
                 j = v_levels.index(getattr(row, cols[0]))
                 value = row.delta_att_s
                 grid[i, j] = np.nan if value is None else float(value)
-                outcome = str(row.outcome)[:1].upper() if isinstance(row.outcome, str) else "?"
+                outcome = OUTCOME_MARKS.get(str(row.outcome), ("?", ""))[0]
                 text = "n/a" if not np.isfinite(grid[i, j]) else f"{grid[i, j]:.1f}"
                 bad = np.isfinite(grid[i, j]) and grid[i, j] < threshold_s
                 ax.text(j, i, f"{text}\n{outcome}", ha="center", va="center", fontsize=9,
-                        color="#c00000" if bad else "k",
+                        color=WORSE_COLOUR if bad else "k",
                         weight="bold" if bad else "normal")  # fmt: skip
             image = ax.imshow(
                 grid, cmap=DELTA_CMAP, norm=norm, origin="lower", aspect="auto", alpha=0.55
@@ -158,5 +181,7 @@ def sensitivity_chart(summary: pd.DataFrame, threshold_s: float = -6.0) -> Figur
             ax.set_title(f"{'with' if da else 'without'} DA, initial ρ_cr,nor = {nor:g} veh/km")
     if image is not None:
         fig.colorbar(image, ax=axes, label="ΔATT [s/veh] (positive: JAD helped)")
-    fig.suptitle("Sensitivity to the initial parameters (P proper, U under, O over)")
+    marks = ", ".join(f"{m} {text}" for m, text in OUTCOME_MARKS.values())
+    legend = textwrap.fill(f"({marks}; the most frequent outcome over the seeds)", 80)
+    fig.suptitle(f"Sensitivity to the initial parameters\n{legend}", fontsize=10)
     return fig
