@@ -170,9 +170,9 @@ def _estimator_section(out: Path, p: Plan, named: pd.DataFrame, jobs: int, log: 
     the RESULTS.md section ("" when no twin is complete)."""
     twins: dict[int, Path] = {}
     for row in named.itertuples():
-        twin = out / p.twin_of.get(str(row.case), "")
-        if twin != out and (twin / "metrics.json").is_file():
-            twins.setdefault(int(cast(int, row.seed)), twin)
+        name = p.twin_of.get(str(row.case))
+        if name is not None and (out / name / "metrics.json").is_file():
+            twins.setdefault(int(cast(int, row.seed)), out / name)
     if not twins:
         return ""
     log(f"estimators: EKF, EnKF and open loop on the loop data of {len(twins)} twins")

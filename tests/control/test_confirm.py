@@ -12,12 +12,11 @@ import pytest
 from jadsumo.control.confirm import loop_speeds, loops_show_jam
 from jadsumo.control.controller import JADController
 from jadsumo.control.forecast import JAM_SPEED_MPS
-from jadsumo.estimation.base import OpenLoopEstimator
-from jadsumo.estimation.config import EstimationConfig
 from jadsumo.estimation.periodic import PeriodicEstimation
 from jadsumo.scenario.errors import ScenarioError
 from jadsumo.scenario.schema import Scenario
-from jadsumo.units import veh_h_to_si, veh_km_to_si
+from jadsumo.units import veh_h_to_si
+from tests.control.test_sequential import jammed_open_loop
 
 TRIGGER = {"jad.abv": True, "jad.enabled": True, "jad.dispatch": "trigger"}
 L = 4.0  # the default vehicle length, the observation model's L_eff
@@ -69,13 +68,7 @@ def controller(**jad: object) -> tuple[JADController, PeriodicEstimation]:
     """A trigger-dispatch controller over an open-loop estimate holding a jam of 80 veh/km in
     the cells 6 000-8 600 m and an entrance flow of 1 000 veh/h: the estimate alone fires."""
     s = Scenario().replace({**TRIGGER, **{f"jad.{k}": v for k, v in jad.items()}})
-    est = PeriodicEstimation(s, "open-loop")
-    rho = np.full(est.grid.n_cells, veh_km_to_si(10.0))
-    rho[60:86] = veh_km_to_si(80.0)
-    est.estimator = OpenLoopEstimator(
-        est.grid, est.grid.theta_ini, est.layout, EstimationConfig.from_scenario(s), rho0=rho
-    )
-    est.last_inflow_vps = veh_h_to_si(1000.0)
+    est = jammed_open_loop(s)
     return JADController(s, est), est
 
 

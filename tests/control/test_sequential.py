@@ -24,11 +24,9 @@ from jadsumo.units import veh_h_to_si, veh_km_to_si
 SEQ = {"jad.abv": True, "jad.enabled": True, "jad.dispatch": "trigger", "jad.mode": "sequential"}
 
 
-def controller(oracle: TwinOracle | None = None, **jad: object) -> JADController:
-    """A sequential controller over an open-loop estimate that holds a jam of 80 veh/km in the
-    cells 6 000-8 600 m and an entrance flow of 1 000 veh/h: the trigger fires whenever it is
-    checked (the estimate is never advanced here)."""
-    s = Scenario().replace({**SEQ, **{f"jad.{k}": v for k, v in jad.items()}})
+def jammed_open_loop(s: Scenario) -> PeriodicEstimation:
+    """An open-loop estimate of ``s`` holding a jam of 80 veh/km in the cells 6 000-8 600 m (10
+    veh/km elsewhere) and an entrance flow of 1 000 veh/h."""
     est = PeriodicEstimation(s, "open-loop")
     rho = np.full(est.grid.n_cells, veh_km_to_si(10.0))
     rho[60:86] = veh_km_to_si(80.0)
@@ -36,6 +34,15 @@ def controller(oracle: TwinOracle | None = None, **jad: object) -> JADController
         est.grid, est.grid.theta_ini, est.layout, EstimationConfig.from_scenario(s), rho0=rho
     )
     est.last_inflow_vps = veh_h_to_si(1000.0)
+    return est
+
+
+def controller(oracle: TwinOracle | None = None, **jad: object) -> JADController:
+    """A sequential controller over an open-loop estimate that holds a jam of 80 veh/km in the
+    cells 6 000-8 600 m and an entrance flow of 1 000 veh/h: the trigger fires whenever it is
+    checked (the estimate is never advanced here)."""
+    s = Scenario().replace({**SEQ, **{f"jad.{k}": v for k, v in jad.items()}})
+    est = jammed_open_loop(s)
     return JADController(s, est, oracle)
 
 
