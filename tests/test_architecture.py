@@ -4,7 +4,7 @@ module re-exports another's names, and modules and functions stay short.
 
 Layers, lowest first (a module may import from its own layer and the ones below)::
 
-    base         jadsumo/__init__, numeric, units, rundir, threads
+    base         jadsumo/__init__, numeric, units, rundir, threads, interrupts
     scenario     the TOML contract: schema, validation, loading
     truth        IDM+ with gradient, its compiled kernel, fuel, demand, loop measurement
     estimation   the sag CTM, observation model, EKF and open loop, the per-period driver
@@ -189,7 +189,8 @@ def test_subpackage_inits_are_empty() -> None:
 
 def test_every_module_lives_in_a_layer_folder() -> None:
     top = sorted(p.name for p in PKG.glob("*.py"))
-    assert top == ["__init__.py", "numeric.py", "rundir.py", "threads.py", "units.py"]
+    assert top == ["__init__.py", "interrupts.py", "numeric.py", "rundir.py", "threads.py",
+                   "units.py"]  # fmt: skip
     folders = {p.name for p in PKG.iterdir() if p.is_dir() and (p / "__init__.py").is_file()}
     assert folders == set(LAYERS) - {"base"}
 

@@ -12,7 +12,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import signal
 import sys
 import time
 from collections.abc import Sequence
@@ -22,6 +21,7 @@ from typing import TYPE_CHECKING, Any
 from jadsumo.cli.parser import EXIT_BAD_INPUT, EXIT_FAIL, EXIT_INTERRUPTED, EXIT_OK, build_parser
 from jadsumo.cli.scenarios import cmd_presets, cmd_show
 from jadsumo.cli.summary import recorded_wall_s, run_summary
+from jadsumo.interrupts import Terminated, stop_on_signals
 from jadsumo.rundir import OutputRefused, RunDataError
 from jadsumo.scenario.errors import ScenarioError
 from jadsumo.scenario.loading import load_scenario
@@ -325,19 +325,11 @@ COMMANDS = {
 }
 
 
-class Terminated(KeyboardInterrupt):
-    """SIGTERM, handled like Ctrl-C: half-written directories are removed, workers stopped."""
-
-
-def _on_sigterm(signum: int, frame: Any) -> None:
-    raise Terminated()
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    previous = signal.signal(signal.SIGTERM, _on_sigterm)
     try:
-        return COMMANDS[args.command](args)
+        with stop_on_signals():
+            return COMMANDS[args.command](args)
     except (ScenarioError, BadInput, OutputRefused, RunDataError) as exc:
         print(f"jadsumo {args.command}: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -348,5 +340,3 @@ def main(argv: Sequence[str] | None = None) -> int:
     except Exception as exc:
         print(f"jadsumo {args.command}: failed: {type(exc).__name__}: {exc}", file=sys.stderr)
         return EXIT_FAIL
-    finally:
-        signal.signal(signal.SIGTERM, previous)

@@ -24,6 +24,7 @@ from jadsumo.estimation.config import EstimationConfig
 from jadsumo.estimation.ctm import CTMGrid
 from jadsumo.estimation.observation import LoopLayout
 from jadsumo.estimation.registry import make_estimator
+from jadsumo.interrupts import raise_if_stop_requested
 from jadsumo.numeric import FloatArray
 from jadsumo.scenario.schema import Scenario
 from jadsumo.units import pct_to_fraction, si_to_veh_km, veh_h_to_si
@@ -77,6 +78,7 @@ class PeriodicEstimation:
 
     def period(self, t_s: float, flow_veh_h: FloatArray, occupancy_pct: FloatArray) -> None:
         """Assimilate the loop data of the period ending at ``t_s`` (one value per loop)."""
+        raise_if_stop_requested()  # a stop that numba's compiler swallowed (jadsumo.interrupts)
         flow = veh_h_to_si(np.asarray(flow_veh_h, dtype=float))
         occ = pct_to_fraction(np.asarray(occupancy_pct, dtype=float))
         self.last_flow_vps, self.last_occupancy = flow, occ

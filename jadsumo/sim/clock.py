@@ -36,6 +36,7 @@ from tqdm import tqdm
 from jadsumo.control.abv_plan import ABV_ID
 from jadsumo.control.registry import Controller
 from jadsumo.estimation.periodic import PeriodicEstimation
+from jadsumo.interrupts import raise_if_stop_requested
 from jadsumo.numeric import FloatArray
 from jadsumo.scenario.schema import Scenario
 from jadsumo.sim.hooks import SimHooks
@@ -98,6 +99,7 @@ def simulate(
             run.step(k)
             if (k + 1) % 100 == 0:
                 bar.update(100 * dt)  # simulated seconds
+                raise_if_stop_requested()  # one that a C callback swallowed
         run.rec.pending = sim.pending_count()
         if hooks is not None:
             hooks.on_end(sim, n_steps * dt)

@@ -9,11 +9,13 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import pytest
 
 from jadsumo.cli.commands import main
 from jadsumo.rundir import remove_stale_temporaries, write_atomic
+from jadsumo.sim.clock import CoSimulation
 
 pytestmark = pytest.mark.sumo
 
@@ -39,6 +41,30 @@ def test_sigterm_during_a_run_leaves_nothing_and_exits_143(tmp_path: Path) -> No
     assert proc.returncode == 143, err
     assert err.strip().splitlines()[-1] == "jadsumo run: interrupted"
     assert list(tmp_path.iterdir()) == []  # complete or absent: absent
+
+
+def test_a_sigterm_that_numbas_compiler_swallowed_still_stops_the_run(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """CI's failure on a fresh clone: SIGTERM arrived while numba compiled (its cache notifies
+    through a ctypes callback, where Python drops the exception), and the run ended with 0."""
+    original = CoSimulation.__init__
+
+    def swallowing(self: CoSimulation, *args: Any, **kwargs: Any) -> None:
+        try:
+            os.kill(os.getpid(), signal.SIGTERM)
+            for _ in range(1000):  # the handler raises here, and the "callback" drops it
+                pass
+        except KeyboardInterrupt:
+            pass
+        original(self, *args, **kwargs)
+
+    monkeypatch.setattr(CoSimulation, "__init__", swallowing)
+    argv = ["run", "ci-breakdown", "--out", str(tmp_path / "r"), "--set", "duration_s=120.0",
+            "--no-progress"]  # fmt: skip
+    assert main(argv) == 143
+    assert capsys.readouterr().err.strip().splitlines()[-1] == "jadsumo run: interrupted"
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_what_a_killed_writer_left_is_removed_at_the_next_start(tmp_path: Path) -> None:
