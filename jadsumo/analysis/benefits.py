@@ -56,15 +56,17 @@ def benefits_chart(summary: pd.DataFrame, threshold_s: float = -6.0) -> Figure:
     """ΔATT [s/veh] and ΔAFC [ml/veh] without vs with DA per case (paper Fig. 6 style).
 
     ``summary``: one row per run with ``case`` (or ``base_case`` for runs replicated over
-    seeds, with ``seed``), ``delta_att_s`` and ``delta_afc_ml``; case names end in ``-da`` or
-    ``-noda``. Bars in :data:`BAR_COLOURS`; labels in :data:`WORSE_COLOUR`: a significant
-    deterioration (mean ΔATT below ``threshold_s``, the dashed line of the same colour);
-    in :data:`DA_LESS_COLOUR`: with DA the mean benefit is smaller than without DA.
+    seeds, with ``seed``), ``delta_att_s`` and ``delta_afc_ml``; the cases whose names end in
+    ``-da`` or ``-noda`` are drawn (a reference such as ``paper-oracle`` is not). Bars in
+    :data:`BAR_COLOURS`; labels in :data:`WORSE_COLOUR`: a significant deterioration (mean
+    ΔATT below ``threshold_s``, the dashed line of the same colour); in
+    :data:`DA_LESS_COLOUR`: with DA the mean benefit is smaller than without DA.
     """
     key = "base_case" if "base_case" in summary.columns else "case"
     fig = Figure(figsize=(11, 4.5), layout="constrained")
     axes = fig.subplots(1, 2)
-    groups = sorted({c.removesuffix("-da").removesuffix("-noda") for c in summary[key]})
+    pairs = [str(c) for c in summary[key] if str(c).endswith(("-da", "-noda"))]  # no oracle
+    groups = sorted({c.removesuffix("-da").removesuffix("-noda") for c in pairs})
     x = np.arange(len(groups))
     n_seeds = 1
     for ax, col, unit in zip(

@@ -25,9 +25,12 @@ EXAMPLES: dict[str, list[tuple[str, str]]] = {
         ("jadsumo paper --dry-run", "list the paper set's runs, write nothing"),
         (
             "jadsumo paper --jobs 2",
-            "the whole set into runs/paper/ (163 runs at the paper step: ~40 min on 2 idle cores)",
+            "the whole set into runs/paper/ (173 runs at the paper step: ~45 min on 2 idle cores)",
         ),
-        ("jadsumo paper --sensitivity none --no-robustness", "only the baseline and six cases"),
+        (
+            "jadsumo paper --sensitivity none --no-robustness",
+            "only the baseline, the six cases and the oracle",
+        ),
     ],
     "sweep": [
         ("jadsumo sweep grid.toml --dry-run", "list the grid's runs, write nothing"),

@@ -37,6 +37,7 @@ from jadsumo.analysis.replication import (
 HOLDS_SHARE = 0.9
 SIGNIFICANT_DETERIORATION_S = -6.0  # the paper's threshold on ΔATT
 _DA = (False, True)
+ORACLE = "paper-oracle"  # the named reference case told the twin's true traffic
 SHARE_RULE = f"holds on ≥ {HOLDS_SHARE:.0%} of seeds"
 
 
@@ -161,7 +162,33 @@ def paper_claims(named: pd.DataFrame) -> list[Claim]:
         ),
     ]  # fmt: skip
     claims.append(_paired_claim(by))
+    if ORACLE in att:
+        claims += _oracle_claims(by)
     return claims
+
+
+def _oracle_claims(by: BySeed) -> list[Claim]:
+    """The ceiling: what one AbV reaches when it is told the twin's true traffic (trigger and
+    t_ep from the twin), and how far proper JAD with DA stays below it, paired by seed."""
+    att = mean_interval(by.get(ORACLE, "delta_att_s"))
+    afc = mean_interval(by.get(ORACLE, "delta_afc_ml"))
+    gap = paired_difference(by.get("paper-proper-da", "delta_att_s"), by.get(ORACLE, "delta_att_s"))
+    return [
+        interval_claim(
+            "The ceiling: one AbV told the no-JAD traffic (oracle: trigger and t_ep from the "
+            "twin, no estimate) reduces travel time (ΔATT > 0)",
+            "the ΔATT interval of the oracle lies above 0",
+            beyond(att, 0.0, above=True), [att],
+            _att_list(by, [ORACLE], lambda x: x > 0, "above 0")
+            + f"; ΔAFC {fmt(afc, ' ml')}; outcomes {count_outcomes(by.get(ORACLE, 'outcome'))}",
+        ),
+        interval_claim(
+            "With DA, proper JAD does as well as the oracle (ΔATT with DA − oracle, paired by "
+            "seed)",
+            "the paired difference's upper end ≥ 0",
+            gap.n > 0 and gap.mean + gap.half_width >= 0.0, [gap], fmt(gap),
+        ),
+    ]  # fmt: skip
 
 
 def _cases(summary: pd.DataFrame) -> list[str]:

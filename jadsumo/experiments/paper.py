@@ -36,6 +36,7 @@ PAPER_CASES = (
     "paper-ue-da",
     "paper-oe-noda",
     "paper-oe-da",
+    "paper-oracle",
 )
 #: the seeds the named cases are reported on by default: 101–110, ten seeds no preset, test or
 #: calibration touched (the presets were tuned on seeds 1–6, the AbV departure on seed 1)
@@ -92,7 +93,9 @@ def resolve(cases: list[Case], common: tuple[str, ...] = ()) -> list[SweepCase]:
 
 
 def paper_cases() -> list[Case]:
-    """The paper's baseline and its six JAD cases (Fig. 5 and Fig. 6)."""
+    """The paper's baseline, its six JAD cases (Fig. 5 and Fig. 6) and the oracle's reference
+    (:data:`~jadsumo.experiments.claims.ORACLE`: one AbV told the twin's true traffic, the
+    ceiling of the control design on this truth; not a case of Fig. 6)."""
     return [Case(PAPER_BASELINE, PAPER_BASELINE), *(Case(c, c) for c in PAPER_CASES)]
 
 

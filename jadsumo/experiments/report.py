@@ -127,9 +127,14 @@ def _fig5(out: Path, p: Plan, named: pd.DataFrame) -> None:
         fig = time_space_diagram(
             pd.read_parquet(run / "trajectories.parquet"), s, loop_chainages(s),
             predictions=pd.read_parquet(run / "predictions.parquet"),
-            twin_traj=pd.read_parquet(out / p.twin_of[str(row.case)] / "trajectories.parquet"),
+            twin_traj=pd.read_parquet(_twin_dir(out, p, str(row.case)) / "trajectories.parquet"),
         )  # fmt: skip
         save_figure(fig, out / f"fig5_{row.base_case}.png", 120)
+
+
+def _twin_dir(out: Path, p: Plan, case: str) -> Path:
+    """A JAD case's twin: the shared one of the plan, or its own (the oracle's, in its run)."""
+    return out / p.twin_of[case] if case in p.twin_of else out / case / "twin"
 
 
 def _jad_and_twin(out: Path, p: Plan, seq: pd.DataFrame) -> None:
@@ -139,7 +144,7 @@ def _jad_and_twin(out: Path, p: Plan, seq: pd.DataFrame) -> None:
     first = int(seq["seed"].iloc[0])
     for row in seq[seq["seed"] == first].itertuples():
         run = out / str(row.case)
-        twin = run / "twin" if str(row.case) not in p.twin_of else out / p.twin_of[str(row.case)]
+        twin = _twin_dir(out, p, str(row.case))
         if not (run / "metrics.json").is_file() or not (twin / "metrics.json").is_file():
             continue
         fig = jad_and_twin(

@@ -225,7 +225,8 @@ def summarise(out_dir: Path, p: Plan, results: list[Result] | None = None) -> pd
         row.update(dict(c.values))
         row["jad"] = c.scenario.jad.enabled
         row["da"] = c.scenario.estimation.method != "open-loop"  # any other estimator assimilates
-        row["twin"] = p.twin_of.get(c.name)
+        own = c.scenario.jad.enabled and c.scenario.jad.twin  # the oracle's, inside its run
+        row["twin"] = p.twin_of.get(c.name, f"{c.name}/twin" if own else None)
         row["v_fr_ini_mps"] = c.scenario.ctm.v_fr_mps
         row["rho_cr_nor_ini_veh_km"] = c.scenario.ctm.rho_cr_nor_veh_km
         row["rho_cr_sag_ini_veh_km"] = c.scenario.ctm.rho_cr_sag_veh_km

@@ -122,3 +122,13 @@ def test_the_sensitivity_chart_marks_every_outcome_apart_one_label_per_cell() ->
             assert mark == OUTCOME_MARKS[row["outcome"]][0]
             bad = row["delta_att_s"] < -6.0
             assert to_hex(t.get_color()) == (WORSE_COLOUR.lower() if bad else "#000000")
+
+
+def test_the_oracles_reference_is_not_a_pair_of_bars() -> None:
+    summary = _summary([101, 102, 103])
+    oracle = summary[summary["base_case"] == "paper-proper-da"].assign(
+        base_case="paper-oracle", delta_att_s=50.0
+    )
+    ax = benefits_chart(pd.concat([summary, oracle])).axes[0]
+    assert [t.get_text() for t in ax.get_xticklabels()] == ["oe", "proper"]
+    assert len(ax.patches) == 4 and max(b.get_height() for b in ax.patches) < 50.0

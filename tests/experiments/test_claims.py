@@ -135,3 +135,34 @@ def test_sensitivity_claims_per_seed() -> None:
     assert "proper without DA 3/12" in fewer.numbers and "with DA 12/12" in fewer.numbers
     assert not no_bad.holds and "holds on 2 of 3 seeds" in no_bad.numbers
     assert "with DA -8.0 s" in no_bad.numbers
+
+
+def _with_oracle(seeds: list[int], att: list[float]) -> pd.DataFrame:
+    s = summary(seeds)
+    rows = s[s["base_case"] == "paper-proper-da"].copy()
+    rows = rows.assign(base_case="paper-oracle", case=[f"paper-oracle-s{x}" for x in seeds],
+                       delta_att_s=att, plan_error_s=0.0)  # fmt: skip
+    return pd.concat([s, rows], ignore_index=True)
+
+
+def test_the_oracle_is_the_ceiling_and_proper_with_da_is_paired_against_it() -> None:
+    seeds = [101, 102, 103, 104]
+    # proper with DA: −2 + s/10 = 8.1 … 8.4; an oracle 1 s better on every seed
+    s = _with_oracle(seeds, [-1 + x / 10 for x in seeds])
+    claims = paper_claims(s)
+    ceiling = by_text(claims, "The ceiling: one AbV told the no-JAD traffic")
+    assert ceiling.holds and "paper-oracle: ΔATT +9.2 s" in ceiling.numbers
+    assert "above 0 on 4 of 4 seeds" in ceiling.numbers and "proper 4" in ceiling.numbers
+    gap = by_text(claims, "With DA, proper JAD does as well as the oracle")
+    assert not gap.holds and gap.numbers == "-1.0 s [-1.0, -1.0] (n = 4)"
+    # an oracle that cannot help: the ceiling fails, and DA is not below it
+    s = _with_oracle(seeds, [-3.0, 1.0, -2.0, 0.5])
+    claims = paper_claims(s)
+    assert not by_text(claims, "The ceiling").holds
+    assert by_text(claims, "With DA, proper JAD does as well as the oracle").holds
+    # the oracle is neither a DA nor a no-DA case: the −6 s claims do not count it
+    s = _with_oracle(seeds, [-50.0] * 4)
+    assert by_text(paper_claims(s), "With DA, no significant").holds
+    assert "paper-oracle" not in by_text(paper_claims(s), "Without DA, control").numbers
+    # without an oracle case there is no ceiling row (older paper sets)
+    assert not [c for c in paper_claims(summary(seeds)) if c.text.startswith("The ceiling")]

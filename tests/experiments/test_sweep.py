@@ -420,8 +420,11 @@ def check_paper_dir(out: Path, seeds: tuple[int, ...]) -> None:
     cases = [c.name for c in paper_cases()[1:]]
     assert sorted(summary["case"]) == sorted(f"{c}-s{s}" for c in cases for s in seeds)
     assert sorted(set(summary["base_case"])) == sorted(cases)
-    assert (summary["twin"] == "paper-nojad-s" + summary["seed"].astype(str)).all()
+    shared = summary["base_case"] != "paper-oracle"  # the oracle's twin is in its run
+    assert (summary[shared]["twin"] == "paper-nojad-s" + summary["seed"].astype(str)).all()
+    assert (summary[~shared]["twin"] == summary["case"] + "/twin").all()
     assert summary["outcome"].isin(["proper", "under", "over"]).all()
+    assert (summary[~shared]["plan_error_s"].abs() < 1e-9).all()  # the true shadow
     text = (out / "RESULTS.md").read_text()
     assert "| claim of the paper | rule | holds here | numbers |" in text
     assert "With DA, UE and OE both end proper | holds on ≥ 90% of seeds |" in text
@@ -463,7 +466,7 @@ def test_paper_command_end_to_end_on_a_short_truth(
     capsys.readouterr()
     stamp = (out / "paper-nojad-s1" / "metrics.json").stat().st_mtime_ns
     assert main(argv) == 0
-    assert capsys.readouterr().out.count("skipped (complete)") == 14
+    assert capsys.readouterr().out.count("skipped (complete)") == 16
     assert (out / "paper-nojad-s1" / "metrics.json").stat().st_mtime_ns == stamp
 
 
