@@ -16,6 +16,7 @@ from jadsumo.analysis.plots import (
     parameter_estimates,
     time_space_diagram,
 )
+from jadsumo.experiments.bounds import BOUND, bounds_markdown
 from jadsumo.experiments.estimators import estimators_markdown, score_truths, write_comparison
 from jadsumo.experiments.executors import Result
 from jadsumo.experiments.grid import MAX_RUNS, Plan, SweepError, plan
@@ -103,14 +104,14 @@ def paper_plan(
     sens_seeds = seeds[:SENSITIVITY_SEED_COUNT] if sensitivity_seeds is None else sensitivity_seeds
     extra = sensitivity_cases(sensitivity) + (robustness_cases() if robustness else [])
     named = paper_cases() + ([Case(c, c) for c in SEQUENTIAL_CASES] if sequential else [])
-    total = len(named) * len(seeds) + len(extra) * len(sens_seeds)
+    total = len(named) * len(seeds) + len(extra) * len(sens_seeds) + 1
     if total > MAX_RUNS:
         raise SweepError(
             f"--seeds: the paper set would be {total} runs ({len(named)} cases × {len(seeds)} "
             f"seeds + {len(extra)} × {len(sens_seeds)} --sensitivity-seeds), more than "
             f"{MAX_RUNS}; give fewer seeds"
         )
-    specs = replicate(named, seeds) + replicate(extra, sens_seeds)
+    specs = replicate(named, seeds) + replicate(extra, sens_seeds) + [Case(BOUND, BOUND)]
     return plan(resolve(specs, overrides))
 
 
@@ -130,6 +131,12 @@ def _fig5(out: Path, p: Plan, named: pd.DataFrame) -> None:
             twin_traj=pd.read_parquet(_twin_dir(out, p, str(row.case)) / "trajectories.parquet"),
         )  # fmt: skip
         save_figure(fig, out / f"fig5_{row.base_case}.png", 120)
+
+
+def _uniform_delay(out: Path) -> float | None:
+    """The delay of the bound's run (:data:`~jadsumo.experiments.bounds.BOUND`), if complete."""
+    path = out / BOUND / "metrics.json"
+    return float(read_metrics(path)["delay_veh_h"]) if path.is_file() else None
 
 
 def _twin_dir(out: Path, p: Plan, case: str) -> Path:
@@ -214,7 +221,7 @@ def write_paper_report(
         rows = pd.concat([sens, named[named["seed"].isin(set(sens["seed"]))]])
         on_grid = _over_seeds(rows[rows["rho_cr_nor_ini_veh_km"].isin(levels)])
         save_figure(sensitivity_chart(on_grid), out / "fig_sensitivity.png", 130)
-    sections: tuple[str, ...] = ()
+    sections: tuple[str, ...] = (bounds_markdown(named, _uniform_delay(out)),)
     if len(seq):
         sections += (sequential_markdown(seq),)
     if robustness:

@@ -166,3 +166,22 @@ def test_the_oracle_is_the_ceiling_and_proper_with_da_is_paired_against_it() -> 
     assert "paper-oracle" not in by_text(paper_claims(s), "Without DA, control").numbers
     # without an oracle case there is no ceiling row (older paper sets)
     assert not [c for c in paper_claims(summary(seeds)) if c.text.startswith("The ceiling")]
+
+
+def test_the_bounds_section_reads_the_twins_the_uniform_run_and_the_oracle() -> None:
+    from jadsumo.experiments.bounds import bounds_markdown
+
+    seeds = [101, 102, 103]
+    s = _with_oracle(seeds, [1.0, 2.0, 3.0])
+    s["delay_nj_veh_h"] = 20.0
+    s["delay_j_veh_h"] = np.where(s["base_case"] == "paper-oracle", 15.0, 18.0)
+    s["delay_reduction_pct"] = np.where(s["base_case"] == "paper-oracle", 25.0, 10.0)
+    md = bounds_markdown(s, 2.0)
+    assert "| the no-JAD twins | +20.0 [+20.0, +20.0] (n = 3) | – | – |" in md
+    assert "| the same demand, evenly spaced (no breakdown) | 2.0 | at most 90 % " in md
+    assert ("| one AbV told the no-JAD traffic (oracle) | +15.0 [+15.0, +15.0] (n = 3) | "
+            "+25.0 % [+25.0, +25.0] (n = 3) | +2.0 s [-0.5, +4.5] (n = 3) |") in md  # fmt: skip
+    assert "| proper JAD with DA | +18.0" in md
+    # no uniform run, no oracle: the rows are left out, not filled with n/a
+    md = bounds_markdown(summary(seeds).assign(delay_nj_veh_h=20.0), None)
+    assert "(no breakdown) |" not in md and "(oracle) |" not in md

@@ -466,7 +466,7 @@ def test_paper_command_end_to_end_on_a_short_truth(
     capsys.readouterr()
     stamp = (out / "paper-nojad-s1" / "metrics.json").stat().st_mtime_ns
     assert main(argv) == 0
-    assert capsys.readouterr().out.count("skipped (complete)") == 16
+    assert capsys.readouterr().out.count("skipped (complete)") == 17
     assert (out / "paper-nojad-s1" / "metrics.json").stat().st_mtime_ns == stamp
 
 
