@@ -17,6 +17,7 @@ from jadsumo.analysis.plots import (
     time_space_diagram,
 )
 from jadsumo.experiments.bounds import BOUND, bounds_markdown
+from jadsumo.experiments.claims import BySeed
 from jadsumo.experiments.estimators import estimators_markdown, score_truths, write_comparison
 from jadsumo.experiments.executors import Result
 from jadsumo.experiments.grid import MAX_RUNS, Plan, SweepError, plan
@@ -37,6 +38,7 @@ from jadsumo.experiments.robustness import robustness_cases, robustness_markdown
 from jadsumo.experiments.run import check_detectors_match
 from jadsumo.experiments.sequential import SEQUENTIAL_CASES, sequential_markdown
 from jadsumo.experiments.sweep import summarise, write_summary
+from jadsumo.experiments.targets import targets_markdown
 from jadsumo.rundir import (
     claim_collection_dir,
     read_metrics,
@@ -221,7 +223,10 @@ def write_paper_report(
         rows = pd.concat([sens, named[named["seed"].isin(set(sens["seed"]))]])
         on_grid = _over_seeds(rows[rows["rho_cr_nor_ini_veh_km"].isin(levels)])
         save_figure(sensitivity_chart(on_grid), out / "fig_sensitivity.png", 130)
-    sections: tuple[str, ...] = (bounds_markdown(named, _uniform_delay(out)),)
+    sections: tuple[str, ...] = (
+        targets_markdown(BySeed(named)),
+        bounds_markdown(named, _uniform_delay(out)),
+    )
     if len(seq):
         sections += (sequential_markdown(seq),)
     if robustness:

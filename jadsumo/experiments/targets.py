@@ -1,0 +1,114 @@
+"""The DA controller's own targets, judged on the paper set's reporting seeds: not the paper's
+claims (:mod:`jadsumo.experiments.claims`) but what JAD with DA must reach here to count as a
+result over seeds, each with its rule and the numbers.
+
+* **Proper with DA:** ``proper`` in at least :data:`PROPER_SHARE` of the (case, seed) pairs
+  of the three DA cases (proper, UE and OE initial parameters).
+* **ΔATT with DA:** for each DA case, mean ΔATT ≥ 0 and the lower end of its 95 % interval
+  above :data:`ATT_LOW_S`.
+* **ΔAFC with DA:** for each DA case, mean ΔAFC > 0.
+* **An unbiased end point:** the last prediction's error (t_ep − the twin AbV's true end
+  time), pooled over the DA cases and seeds of the dispatched runs: |mean| ≤
+  :data:`PLAN_MEAN_S`, standard deviation ≤ :data:`PLAN_SD_S`.
+* **Not held up:** the DA AbV slowed by the queue ahead for at most :data:`HELD_UP_S` in
+  every dispatched run.
+* **Without DA, UE and OE fail:** each ends in its failure of the paper (UE ``under``, OE
+  ``over``) on at least :data:`FAIL_SHARE` of the seeds.
+
+A missing run counts against a share; numbers are over the runs that have them.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from jadsumo.analysis.replication import mean_interval
+from jadsumo.experiments.claims import BySeed, Claim, count_outcomes, fmt, interval_claim
+
+DA_CASES = ("paper-proper-da", "paper-ue-da", "paper-oe-da")
+PROPER_SHARE = 0.95
+ATT_LOW_S = -1.0
+PLAN_MEAN_S, PLAN_SD_S = 5.0, 8.0
+HELD_UP_S = 2.0
+FAIL_SHARE = 0.8
+#: the no-DA cases and the failure the paper reports for each
+NODA_FAILURES = (("paper-ue-noda", "under"), ("paper-oe-noda", "over"))
+
+
+def _share(text: str, rule: str, flags: list[bool], need: float, numbers: str) -> Claim:
+    k, n = sum(flags), len(flags)
+    return Claim(text, rule, n > 0 and k >= need * n, f"{k} of {n}; {numbers}")
+
+
+def _values(by: BySeed, cases: tuple[str, ...], col: str) -> list[float]:
+    vals = [by.get(c, col) for c in cases]
+    return [float(v) for vs in vals for v in vs if v is not None and math.isfinite(float(v))]
+
+
+def target_claims(by: BySeed) -> list[Claim]:
+    """The targets over the named cases' rows of the paper summary (:class:`BySeed`)."""
+    outcomes = [o for c in DA_CASES for o in by.get(c, "outcome")]
+    claims = [
+        _share("With DA, `proper`", f"in ≥ {PROPER_SHARE:.0%} of (case, seed) pairs",
+               [o == "proper" for o in outcomes], PROPER_SHARE,
+               f"outcomes {count_outcomes(outcomes)}"),
+    ]  # fmt: skip
+    att = {c: mean_interval(by.get(c, "delta_att_s")) for c in DA_CASES}
+    afc = {c: mean_interval(by.get(c, "delta_afc_ml")) for c in DA_CASES}
+    claims.append(interval_claim(
+        "With DA, travel time: mean ΔATT ≥ 0 for proper, UE and OE",
+        f"each case's mean ≥ 0 and lower end > {ATT_LOW_S:g} s",
+        all(iv.n > 0 and iv.mean >= 0.0 and iv.low > ATT_LOW_S for iv in att.values()),
+        list(att.values()), "; ".join(f"{c}: {fmt(iv)}" for c, iv in att.items()),
+    ))  # fmt: skip
+    claims.append(interval_claim(
+        "With DA, fuel: mean ΔAFC > 0 for proper, UE and OE", "each case's mean > 0",
+        all(iv.n > 0 and iv.mean > 0.0 for iv in afc.values()), list(afc.values()),
+        "; ".join(f"{c}: {fmt(iv, ' ml')}" for c, iv in afc.items()),
+    ))  # fmt: skip
+    plan = np.array(_values(by, DA_CASES, "plan_error_s"))
+    sd = float(plan.std(ddof=1)) if plan.size > 1 else math.nan
+    mean = float(plan.mean()) if plan.size else math.nan
+    claims.append(Claim(
+        "With DA, an unbiased end point: the last t_ep − the true end time, pooled",
+        f"|mean| ≤ {PLAN_MEAN_S:g} s and sd ≤ {PLAN_SD_S:g} s over the dispatched runs",
+        plan.size > 1 and abs(mean) <= PLAN_MEAN_S and sd <= PLAN_SD_S,
+        f"mean {mean:+.1f} s, sd {sd:.1f} s (n = {plan.size})",
+    ))  # fmt: skip
+    held = _values(by, DA_CASES, "abv_held_up_s")
+    claims.append(Claim(
+        "With DA, the AbV is not held up by the queue", f"≤ {HELD_UP_S:g} s in every run",
+        bool(held) and max(held) <= HELD_UP_S,
+        f"max {max(held, default=math.nan):.1f} s, mean "
+        f"{(sum(held) / len(held)) if held else math.nan:.1f} s (n = {len(held)})",
+    ))  # fmt: skip
+    for case, failure in NODA_FAILURES:
+        got = by.get(case, "outcome")
+        claims.append(_share(
+            f"Without DA, {case.split('-')[1].upper()} fails (`{failure}`)",
+            f"on ≥ {FAIL_SHARE:.0%} of seeds", [o == failure for o in got], FAIL_SHARE,
+            f"outcomes {count_outcomes(got)}",
+        ))  # fmt: skip
+    return claims
+
+
+def targets_markdown(by: BySeed) -> str:
+    """The section of ``RESULTS.md``: one row per target."""
+    lines = [
+        "## Targets of JAD with DA on these seeds",
+        "",
+        "What JAD with DA has to reach here to count as a result over seeds (beside the "
+        "paper's claims above): the share rules count (case, seed) pairs or seeds, a missing "
+        "run against; the numbers are over the runs that have them.",
+        "",
+        "| target | rule | met | numbers |",
+        "|---|---|---|---|",
+    ]
+    for c in target_claims(by):
+        lines.append(f"| {c.text} | {c.rule} | {'yes' if c.holds else '**no**'} | {c.numbers} |")
+    return "\n".join(lines) + "\n"
+
+
+__all__ = ["DA_CASES", "NODA_FAILURES", "target_claims", "targets_markdown"]
