@@ -9,7 +9,7 @@ what the best one of this design, could reach on the same truth.
   paper's control design (trigger and t_ep from the twin, no estimate).
 
 Delays are the common vehicle set's (``delay_nj_veh_h`` for the twin, ``delay_j_veh_h`` with
-JAD, as in :func:`jadsumo.analysis.twin.compare_runs`); the uniform run's is its own
+JAD, as in :func:`jadsumo.analysis.twin.twin_comparison`); the uniform run's is its own
 ``delay_veh_h`` over the same ATT window.
 """
 
