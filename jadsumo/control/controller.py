@@ -35,7 +35,9 @@ AbV is on the slow-in section at a time; the earlier ones drive by IDM+ (fast-ou
 
 The oracle (``jad.prediction = "oracle"``, :class:`~jadsumo.control.oracle.TwinOracle`): the
 trigger's delay and every t_ep come from the twin's true traffic instead of the estimate (a
-loop confirmation, if asked for, still reads the run's own loops).
+loop confirmation, if asked for, still reads the run's own loops). ``"oracle-end"`` takes only
+the t_ep from the twin (the estimate's trigger), ``"oracle-dispatch"`` only the trigger (the
+estimate's t_ep): the two split what the estimate costs between when and where it sends the AbV.
 
 The law's parameters are the scenario's ``[jad]``; its desired speed is the one in force at the
 control step (:func:`jadsumo.truth.drivers.driver_at`: ``driver.v_des_mps``, or a later
@@ -82,8 +84,10 @@ class JADController:
         self.est = estimation
         self.jad = scenario.jad
         self.oracle = oracle
-        if self.jad.prediction == "oracle" and oracle is None:
-            raise ValueError("jad.prediction = 'oracle' needs the twin's traffic (oracle=...)")
+        if self.jad.uses_twin_traffic and oracle is None:
+            raise ValueError(
+                f"jad.prediction = {self.jad.prediction!r} needs the twin's traffic (oracle=...)"
+            )
         self.horizon_steps = math.ceil(self.jad.horizon_s / scenario.ctm.step_s)
         self.period_s = scenario.detectors.period_s
         self.plans: list[AbVPlan] = []
@@ -149,7 +153,7 @@ class JADController:
             return
         if plan.vehicle is None:
             return  # dispatched: waiting for the next vehicle to enter
-        walk = self._walk if self.oracle is None else self._oracle_walk(plan.vehicle)
+        walk = self._oracle_walk(plan.vehicle) if self.jad.oracle_end else self._walk
         warning = plan.update(t_s, abv_pos_m, abv_speed_mps, self.jad, self.period_s, walk)
         if warning is not None:
             msg = f"{warning}; fallback: {self.fallback}"
@@ -199,7 +203,7 @@ class JADController:
     def _trigger(self, t_s: float) -> None:
         """Dispatch the next AbV if a vehicle entering now is predicted to be delayed by at
         least ``jad.trigger_delay_s`` on its way to p_ep (see the module docstring)."""
-        delay = self._oracle_delay(t_s) if self.oracle is not None else self._estimate_delay(t_s)
+        delay = self._oracle_delay(t_s) if self.jad.oracle_dispatch else self._estimate_delay(t_s)
         self.trigger_rows.append((t_s, math.nan if delay is None else delay))
         if delay is not None and delay >= self.jad.trigger_delay_s and self._loops_confirm():
             self.plans.append(AbVPlan(len(self.plans) + 1, t_s, delay))

@@ -279,7 +279,7 @@ def plan(cases: list[SweepCase]) -> Plan:
     extra: dict[str, Run] = {}
     for c in cases:
         s = c.scenario
-        if s.jad.enabled and s.jad.prediction != "oracle":  # the oracle reads its own twin
+        if s.jad.enabled and not s.jad.uses_twin_traffic:  # the oracle reads its own twin
             key = truth_key(s)
             if key not in twins:
                 name = f"twin-{key}"

@@ -131,12 +131,14 @@ def _until(scenario: Scenario, t_from: float, t_until: float | None, speed: floa
 
 
 def _oracle(scenario: Scenario, run_dir: Path) -> TwinOracle | None:
-    """The oracle of ``jad.prediction = "oracle"``, from the run's own twin (else None)."""
-    if scenario.jad.prediction != "oracle":
+    """The oracle of ``jad.prediction = "oracle"`` (or ``"oracle-end"``,
+    ``"oracle-dispatch"``), from the run's own twin (else None)."""
+    if not scenario.jad.uses_twin_traffic:
         return None
     if not (run_dir / "twin" / "trajectories.parquet").is_file():
         raise ReplayError(
-            f"RUN_DIR {str(run_dir)!r}: jad.prediction = 'oracle' needs the run's twin "
+            f"RUN_DIR {str(run_dir)!r}: jad.prediction = {scenario.jad.prediction!r} needs the "
+            "run's twin "
             "(RUN_DIR/twin), which it predicts from"
         )
     return twin_oracle(scenario, run_dir / "twin")

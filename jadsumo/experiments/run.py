@@ -95,7 +95,7 @@ def run_scenario(
             twin_metrics = _execute(twin, tmp / "twin", progress)
             write_marker(tmp / "twin", "run")
         oracle = None
-        if twin_metrics is not None and scenario.jad.prediction == "oracle":
+        if twin_metrics is not None and scenario.jad.uses_twin_traffic:
             oracle = twin_oracle(scenario, tmp / "twin")
         metrics = _execute(scenario, tmp, progress, oracle)
         if twin_metrics is not None:

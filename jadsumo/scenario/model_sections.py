@@ -105,8 +105,25 @@ class JAD:
     max_abvs: int = 5  # the most AbVs a sequential run dispatches
     release_m: float = 0.0  # the chainage an AbV must pass before the next may go; 0 = p_jen_m
     # "estimate": the end time and the trigger from the estimate (the EKF, or the open loop);
-    # "oracle": from the twin's true traffic (the same vehicles uncontrolled), an upper bound
-    prediction: Literal["estimate", "oracle"] = "estimate"  # what t_ep is predicted from
+    # "oracle": both from the twin's true traffic (the same vehicles uncontrolled), an upper
+    # bound; "oracle-end": the estimate's trigger, the twin's end time; "oracle-dispatch": the
+    # twin's trigger, the estimate's end time (the two split what estimation costs)
+    prediction: Literal["estimate", "oracle", "oracle-end", "oracle-dispatch"] = "estimate"
+
+    @property
+    def uses_twin_traffic(self) -> bool:
+        """Whether the controller reads the twin's true traffic (any oracle)."""
+        return self.prediction != "estimate"
+
+    @property
+    def oracle_dispatch(self) -> bool:
+        """Whether the trigger's delay comes from the twin's traffic."""
+        return self.prediction in ("oracle", "oracle-dispatch")
+
+    @property
+    def oracle_end(self) -> bool:
+        """Whether the end time (the shadow) comes from the twin's traffic."""
+        return self.prediction in ("oracle", "oracle-end")
 
     @property
     def release_point_m(self) -> float:

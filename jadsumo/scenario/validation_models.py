@@ -167,8 +167,8 @@ def validate_sequence(s: Scenario) -> None:
         )
     if j.mode == "sequential" and j.dispatch != "trigger":
         fail("jad.mode", "sequential", "needs jad.dispatch = 'trigger' (AbVs of the stream)")
-    if j.prediction == "oracle" and j.enabled and not j.twin:
-        fail("jad.prediction", "oracle", "needs jad.twin = true (it predicts from the twin)")
+    if j.uses_twin_traffic and j.enabled and not j.twin:
+        fail("jad.prediction", j.prediction, "needs jad.twin = true (it predicts from the twin)")
 
 
 def validate_output(s: Scenario) -> None:

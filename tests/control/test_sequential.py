@@ -162,7 +162,7 @@ def test_the_oracle_reads_the_twins_vehicles() -> None:
 
 def test_the_oracle_controller_steers_for_the_twins_end_time() -> None:
     oracle = TwinOracle(*twin_tables(), p_ep_m=9180.0)
-    jad = controller(oracle, trigger_delay_s=20.0, p_ep_m=9180.0)
+    jad = controller(oracle, prediction="oracle", trigger_delay_s=20.0, p_ep_m=9180.0)
     jad.on_period(0.0, None)  # v0 would be delayed 10 s (< 20): no dispatch
     assert jad.plans == [] and jad.trigger_rows[0][1] == pytest.approx(10.0)
     jad.on_period(60.0, None)  # v1 would be held up: fire
@@ -177,6 +177,35 @@ def test_the_oracle_controller_steers_for_the_twins_end_time() -> None:
         controller(prediction="oracle")
 
 
+def test_the_oracle_split_takes_either_the_trigger_or_the_end_time_from_the_twin() -> None:
+    """ "oracle-end": the estimate's trigger (the jammed estimate fires at once), the twin's
+    t_ep; "oracle-dispatch": the twin's trigger (not before v1 is held up), the estimate's t_ep."""
+    twin_t_ep = 70.0 + 9180.0 / V + 30.0
+    end = controller(TwinOracle(*twin_tables(), p_ep_m=9180.0), prediction="oracle-end",
+                     trigger_delay_s=20.0, p_ep_m=9180.0)  # fmt: skip
+    end.on_period(0.0, None)
+    assert len(end.plans) == 1 and end.trigger_rows[0][1] > 100.0  # the estimate's delay
+    end.assign("v1")
+    end.on_period(120.0, 1000.0, 20.0)
+    assert end.t_ep == pytest.approx(twin_t_ep)
+    disp = controller(TwinOracle(*twin_tables(), p_ep_m=9180.0), prediction="oracle-dispatch",
+                      trigger_delay_s=20.0, p_ep_m=9180.0)  # fmt: skip
+    disp.on_period(0.0, None)
+    assert disp.plans == [] and disp.trigger_rows[0][1] == pytest.approx(10.0)
+    disp.on_period(60.0, None)
+    assert len(disp.plans) == 1
+    disp.assign("v1")
+    disp.on_period(120.0, 1000.0, 20.0)
+    estimate = controller(trigger_delay_s=20.0, p_ep_m=9180.0)
+    estimate.on_period(60.0, None)
+    estimate.assign("v1")
+    estimate.on_period(120.0, 1000.0, 20.0)
+    assert disp.t_ep == estimate.t_ep != pytest.approx(twin_t_ep)  # the estimate's end time
+    for mode in ("oracle-end", "oracle-dispatch"):
+        with pytest.raises(ValueError, match=mode):
+            controller(prediction=mode)
+
+
 def test_sequential_fields_are_validated() -> None:
     s = Scenario()
     with pytest.raises(ScenarioError, match=r"jad\.mode = 'sequential': needs jad\.dispatch"):
@@ -188,8 +217,9 @@ def test_sequential_fields_are_validated() -> None:
         match=r"jad\.release_m = 8000\.0: must be 0 \(= jad\.p_jen_m\) or in \[jad\.p_jen_m",
     ):
         s.replace({"jad.release_m": 8000.0})
-    with pytest.raises(ScenarioError, match=r"jad\.prediction = 'oracle': needs jad\.twin = true"):
-        s.replace({**SEQ, "jad.prediction": "oracle", "jad.twin": False})
+    for mode in ("oracle", "oracle-end", "oracle-dispatch"):
+        with pytest.raises(ScenarioError, match=rf"jad\.prediction = '{mode}': needs jad\.twin"):
+            s.replace({**SEQ, "jad.prediction": mode, "jad.twin": False})
     with pytest.raises(ScenarioError, match=r"jad\.mode"):
         s.replace({"jad.mode": "several"})
 
