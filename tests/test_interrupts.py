@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import os
 import signal
+from collections.abc import Iterator
 
 import pytest
 
@@ -21,9 +22,20 @@ def _swallowed(signum: int) -> None:
         pass
 
 
+@pytest.fixture
+def python_sigint() -> Iterator[None]:
+    """Python's own SIGINT handler, as in a terminal (a background job, CI's included, may
+    start with SIGINT ignored, which :func:`stop_on_signals` keeps)."""
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, previous)
+
+
 @pytest.mark.parametrize(("signum", "raised"), [(signal.SIGTERM, Terminated),
                                                 (signal.SIGINT, KeyboardInterrupt)])  # fmt: skip
-def test_a_swallowed_signal_is_raised_at_the_next_check(signum: int, raised: type) -> None:
+def test_a_swallowed_signal_is_raised_at_the_next_check(
+    signum: int, raised: type, python_sigint: None
+) -> None:
     with stop_on_signals():
         _swallowed(signum)
         with pytest.raises(raised) as exc:
@@ -39,7 +51,20 @@ def test_the_signal_itself_raises_where_python_can() -> None:
             pass
 
 
-def test_nothing_outlives_the_block() -> None:
+def test_an_ignored_sigint_stays_ignored() -> None:
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        with stop_on_signals():
+            assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+            os.kill(os.getpid(), signal.SIGINT)
+            for _ in range(1000):
+                pass
+            raise_if_stop_requested()  # nothing was requested
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+def test_nothing_outlives_the_block(python_sigint: None) -> None:
     term, intr = signal.getsignal(signal.SIGTERM), signal.getsignal(signal.SIGINT)
     with stop_on_signals():
         _swallowed(signal.SIGTERM)
