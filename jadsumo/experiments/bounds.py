@@ -8,9 +8,10 @@ what the best one of this design, could reach on the same truth.
 * **The oracle** (``paper-oracle``): one AbV told the no-JAD traffic, the ceiling of the
   paper's control design (trigger and t_ep from the twin, no estimate).
 
-Delays are the common vehicle set's (``delay_nj_veh_h`` for the twin, ``delay_j_veh_h`` with
-JAD, as in :func:`jadsumo.analysis.twin.twin_comparison`); the uniform run's is its own
-``delay_veh_h`` over the same ATT window.
+The twins' and the uniform run's ATT and delay are each run's own (every vehicle inserted in
+the ATT window); a JAD case's delay is over the common vehicle set with its twin
+(``delay_j_veh_h``, and ``delay_reduction_pct`` = 1 − delay_j / delay_nj, as in
+:func:`jadsumo.analysis.twin.twin_comparison`).
 """
 
 from __future__ import annotations
@@ -21,46 +22,63 @@ import pandas as pd
 
 from jadsumo.analysis.replication import mean_interval
 from jadsumo.experiments.claims import ORACLE, BySeed, fmt
+from jadsumo.experiments.paper import PAPER_BASELINE
 
 BOUND = "paper-uniform"
 """The bound's case: the paper's demand, evenly spaced arrivals (one run)."""
-#: the rows of the bounds table: case, label
+#: the JAD rows of the bounds table: case, label
 BOUND_ROWS = (
     (ORACLE, "one AbV told the no-JAD traffic (oracle)"),
     ("paper-proper-da", "proper JAD with DA"),
 )
 
 
-def bounds_markdown(named: pd.DataFrame, uniform_delay_veh_h: float | None) -> str:
-    """The "Bounds" section of ``RESULTS.md`` from the named cases' rows of the paper summary
-    and the uniform run's delay (None when it did not run)."""
+def _column(rows: pd.DataFrame, col: str) -> list[float]:
+    return [float(v) for v in rows[col]] if col in rows.columns else []
+
+
+def bounds_markdown(named: pd.DataFrame, every: pd.DataFrame) -> str:
+    """The "Bounds" section of ``RESULTS.md`` from the named JAD cases' rows of the paper
+    summary and the sweep summary of every run (the twins ``paper-nojad-s<seed>`` and the
+    uniform run, when it ran)."""
     by = BySeed(named)
-    twins = mean_interval(by.get("paper-proper-da", "delay_nj_veh_h"))
+    complete = every[every["status"] == "complete"] if "status" in every.columns else every
+    twins = complete[complete["base_case"] == PAPER_BASELINE]
+    uniform = complete[complete["base_case"] == BOUND]
+    twin_att = mean_interval(_column(twins, "att_s"))
+    twin_delay = mean_interval(_column(twins, "delay_veh_h"))
     lines = [
         "## Bounds: what control could reach on this truth",
         "",
-        "The delay of the common vehicle set [veh·h], mean over seeds [95 % interval], and the "
-        "share of the twin's delay taken away (1 − delay_JAD / delay_twin, per seed). The "
-        "uniform run is the same demand with evenly spaced arrivals (`paper-uniform`, one "
-        "deterministic run): what is left without a breakdown.",
+        "Mean over seeds [95 % interval]. The twins' and the uniform run's ATT and delay are "
+        "each run's own; a JAD case's delay is over the common vehicle set with its twin, and "
+        "the delay taken away is 1 − delay_JAD / delay_twin per seed. The uniform run is the "
+        "same demand with evenly spaced arrivals (`paper-uniform`, one deterministic run): "
+        "what is left without a breakdown.",
         "",
-        "| reference | delay | delay taken away | ΔATT |",
-        "|---|---|---|---|",
-        f"| the no-JAD twins | {fmt(twins, '')} | – | – |",
+        "| reference | ATT [s] | delay [veh·h] | delay taken away | ΔATT |",
+        "|---|---|---|---|---|",
+        f"| the no-JAD twins | {fmt(twin_att, '')} | {fmt(twin_delay, '')} | – | – |",
     ]
-    if uniform_delay_veh_h is not None and math.isfinite(uniform_delay_veh_h):
-        most = 100.0 * (1.0 - uniform_delay_veh_h / twins.mean) if twins.n else math.nan
+    if len(uniform):
+        att, delay = float(uniform["att_s"].iloc[0]), float(uniform["delay_veh_h"].iloc[0])
+        most = 100.0 * (1.0 - delay / twin_delay.mean) if twin_delay.n else math.nan
+        gain = twin_att.mean - att if twin_att.n else math.nan
         lines.append(
-            f"| the same demand, evenly spaced (no breakdown) | {uniform_delay_veh_h:.1f} | "
-            f"at most {most:.0f} % (of the twins' mean) | – |"
+            f"| the same demand, evenly spaced (no breakdown) | {att:.1f} | {delay:.1f} | "
+            f"at most {most:.0f} % (of the twins' mean) | at most {gain:+.1f} s (of the "
+            "twins' mean) |"
         )
     for case, label in BOUND_ROWS:
         if all(v is None for v in by.get(case, "delay_j_veh_h")):
             continue
-        delay = mean_interval(by.get(case, "delay_j_veh_h"))
-        taken = mean_interval(by.get(case, "delay_reduction_pct"))
-        att = mean_interval(by.get(case, "delta_att_s"))
-        lines.append(f"| {label} | {fmt(delay, '')} | {fmt(taken, ' %')} | {fmt(att)} |")
+        cells = [
+            fmt(mean_interval(by.get(case, "att_s")), ""),
+            fmt(mean_interval(by.get(case, "delay_j_veh_h")), ""),
+            fmt(mean_interval(by.get(case, "delay_reduction_pct")), " %"),
+            fmt(mean_interval(by.get(case, "delta_att_s"))),
+        ]
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
 

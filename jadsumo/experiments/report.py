@@ -135,12 +135,6 @@ def _fig5(out: Path, p: Plan, named: pd.DataFrame) -> None:
         save_figure(fig, out / f"fig5_{row.base_case}.png", 120)
 
 
-def _uniform_delay(out: Path) -> float | None:
-    """The delay of the bound's run (:data:`~jadsumo.experiments.bounds.BOUND`), if complete."""
-    path = out / BOUND / "metrics.json"
-    return float(read_metrics(path)["delay_veh_h"]) if path.is_file() else None
-
-
 def _twin_dir(out: Path, p: Plan, case: str) -> Path:
     """A JAD case's twin: the shared one of the plan, or its own (the oracle's, in its run)."""
     return out / p.twin_of[case] if case in p.twin_of else out / case / "twin"
@@ -210,7 +204,8 @@ def write_paper_report(
     """The paper set's summary tables, figures and ``RESULTS.md`` in ``out``; returns the
     path of ``RESULTS.md``. With ``estimators_jobs`` > 0 the estimators are compared on the
     twins' loop data, that many seeds at a time, and RESULTS.md gets the section."""
-    summary = paper_summary(summarise(out, p, runs))
+    every = summarise(out, p, runs)  # the twins and the bound's run too
+    summary = paper_summary(every)
     write_summary(out, summary, runs)
     seq = summary[summary["base_case"].isin(SEQUENTIAL_CASES)]
     named = summary[summary["base_case"].str.startswith("paper-") & ~summary.index.isin(seq.index)]
@@ -225,7 +220,7 @@ def write_paper_report(
         save_figure(sensitivity_chart(on_grid), out / "fig_sensitivity.png", 130)
     sections: tuple[str, ...] = (
         targets_markdown(BySeed(named)),
-        bounds_markdown(named, _uniform_delay(out)),
+        bounds_markdown(named, every),
     )
     if len(seq):
         sections += (sequential_markdown(seq),)

@@ -173,15 +173,26 @@ def test_the_bounds_section_reads_the_twins_the_uniform_run_and_the_oracle() -> 
 
     seeds = [101, 102, 103]
     s = _with_oracle(seeds, [1.0, 2.0, 3.0])
-    s["delay_nj_veh_h"] = 20.0
     s["delay_j_veh_h"] = np.where(s["base_case"] == "paper-oracle", 15.0, 18.0)
     s["delay_reduction_pct"] = np.where(s["base_case"] == "paper-oracle", 25.0, 10.0)
-    md = bounds_markdown(s, 2.0)
-    assert "| the no-JAD twins | +20.0 [+20.0, +20.0] (n = 3) | – | – |" in md
-    assert "| the same demand, evenly spaced (no breakdown) | 2.0 | at most 90 % " in md
-    assert ("| one AbV told the no-JAD traffic (oracle) | +15.0 [+15.0, +15.0] (n = 3) | "
-            "+25.0 % [+25.0, +25.0] (n = 3) | +2.0 s [-0.5, +4.5] (n = 3) |") in md  # fmt: skip
-    assert "| proper JAD with DA | +18.0" in md
-    # no uniform run, no oracle: the rows are left out, not filled with n/a
-    md = bounds_markdown(summary(seeds).assign(delay_nj_veh_h=20.0), None)
+    s["att_s"] = 395.0
+    twins = pd.DataFrame({"base_case": "paper-nojad", "seed": seeds, "status": "complete",
+                          "att_s": [398.0, 400.0, 402.0], "delay_veh_h": 20.0})  # fmt: skip
+    uniform = pd.DataFrame({"base_case": ["paper-uniform"], "seed": [1], "status": "complete",
+                            "att_s": [372.0], "delay_veh_h": [2.0]})  # fmt: skip
+    every = pd.concat([s.assign(status="complete"), twins, uniform], ignore_index=True)
+    md = bounds_markdown(s, every)
+    assert (
+        "| the no-JAD twins | +400.0 [+395.0, +405.0] (n = 3) | +20.0 [+20.0, +20.0] (n = 3)" in md
+    )
+    assert ("| the same demand, evenly spaced (no breakdown) | 372.0 | 2.0 | at most 90 % (of "
+            "the twins' mean) | at most +28.0 s (of the twins' mean) |") in md  # fmt: skip
+    assert ("| one AbV told the no-JAD traffic (oracle) | +395.0 [+395.0, +395.0] (n = 3) | "
+            "+15.0 [+15.0, +15.0] (n = 3) | +25.0 % [+25.0, +25.0] (n = 3) | "
+            "+2.0 s [-0.5, +4.5] (n = 3) |") in md  # fmt: skip
+    assert "| proper JAD with DA | +395.0" in md
+    # no uniform run (or an unfinished one), no oracle: the rows are left out, not n/a
+    unfinished = uniform.assign(status="failed")
+    md = bounds_markdown(summary(seeds), pd.concat([twins, unfinished], ignore_index=True))
     assert "(no breakdown) |" not in md and "(oracle) |" not in md
+    assert "| the no-JAD twins | +400.0" in md
