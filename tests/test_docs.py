@@ -78,3 +78,16 @@ def test_the_citation_file_names_the_paper_and_the_software() -> None:
         text = tex.read_text("utf-8")
         assert all(a["given-names"] + " " + a["family-names"] in text for a in paper["authors"])
     assert paper["year"] == 2024 and paper["doi"] == "10.48550/arXiv.2409.03968"
+
+
+@pytest.mark.parametrize("page", sorted(p.name for p in (ROOT / "docs").glob("*.md")))
+def test_every_table_has_the_same_cells_in_every_row(page: str) -> None:
+    """A "|" inside a cell (say, |mean|) splits it and shifts the rest of the row."""
+    rows: list[str] = []
+    for line in [*(ROOT / "docs" / page).read_text("utf-8").splitlines(), ""]:
+        if line.startswith("|"):
+            rows.append(line)
+            continue
+        counts = {r.replace("\\|", "").count("|") for r in rows}
+        assert len(counts) <= 1, f"{page}: the table starting {rows[0][:60]!r}"
+        rows = []

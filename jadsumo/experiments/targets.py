@@ -63,9 +63,9 @@ def target_claims(by: BySeed) -> list[Claim]:
         all(iv.n > 0 and iv.mean >= 0.0 and iv.low > ATT_LOW_S for iv in att.values()),
         list(att.values()), "; ".join(f"{c}: {fmt(iv)}" for c, iv in att.items()),
     ))  # fmt: skip
-    claims.append(interval_claim(
-        "With DA, fuel: mean ΔAFC > 0 for proper, UE and OE", "each case's mean > 0",
-        all(iv.n > 0 and iv.mean > 0.0 for iv in afc.values()), list(afc.values()),
+    claims.append(Claim(
+        "With DA, fuel: mean ΔAFC > 0 for proper, UE and OE", "each case's mean over seeds > 0",
+        all(iv.n > 0 and iv.mean > 0.0 for iv in afc.values()),
         "; ".join(f"{c}: {fmt(iv, ' ml')}" for c, iv in afc.items()),
     ))  # fmt: skip
     plan = np.array(_values(by, DA_CASES, "plan_error_s"))
@@ -73,7 +73,8 @@ def target_claims(by: BySeed) -> list[Claim]:
     mean = float(plan.mean()) if plan.size else math.nan
     claims.append(Claim(
         "With DA, an unbiased end point: the last t_ep − the true end time, pooled",
-        f"|mean| ≤ {PLAN_MEAN_S:g} s and sd ≤ {PLAN_SD_S:g} s over the dispatched runs",
+        f"−{PLAN_MEAN_S:g} s ≤ mean ≤ +{PLAN_MEAN_S:g} s and sd ≤ {PLAN_SD_S:g} s over the "
+        "dispatched runs",
         plan.size > 1 and abs(mean) <= PLAN_MEAN_S and sd <= PLAN_SD_S,
         f"mean {mean:+.1f} s, sd {sd:.1f} s (n = {plan.size})",
     ))  # fmt: skip

@@ -95,3 +95,8 @@ def test_without_da_the_papers_failure_on_80_percent_of_seeds() -> None:
     # a no-jam run is not the paper's failure of OE (arriving late)
     nojam = {("oe-noda", s): {"outcome": "no-jam"} for s in (101, 102, 103)}
     assert not by_start("Without DA, OE fails (`over`)", nojam).holds
+
+
+def test_the_section_is_a_well_formed_table() -> None:
+    rows = [ln for ln in targets_markdown(BySeed(summary())).splitlines() if ln.startswith("|")]
+    assert {ln.count("|") for ln in rows} == {5}  # four cells each: no "|" inside a cell
