@@ -217,12 +217,13 @@ def test_truth_key_ignores_what_cannot_change_the_truth() -> None:
 
 def test_paper_plan_scores_every_jad_case_against_the_one_baseline() -> None:
     p = plan(resolve(paper_cases() + sensitivity_cases("small")))
-    assert len(p.cases) == 7 + 14  # the 3×1×3 grid minus the proper and UE points, ×2
+    assert len(p.cases) == 8 + 14  # the 3×1×3 grid minus the proper and UE points, ×2
     assert len(p.runs) == len(p.cases)  # no extra twin: paper-nojad is the twin
     assert set(p.twin_of.values()) == {"paper-nojad"}
-    assert len(p.twin_of) == 6 + 14
+    assert len(p.twin_of) == 6 + 14  # all but the oracle, which reads its own twin
     runs = {r.name: r.scenario for r in p.runs}
-    assert all(not runs[c].jad.twin for c in p.twin_of)  # no JAD run runs its own twin
+    assert all(not runs[c].jad.twin for c in p.twin_of)  # no other JAD run runs its own twin
+    assert runs["paper-oracle"].jad.twin and "paper-oracle" not in p.twin_of
     assert runs["sens-v24-nor23-sag21-da"].ctm.rho_cr_sag_veh_km == 21.0
 
 
@@ -421,10 +422,11 @@ def check_paper_dir(out: Path, seeds: tuple[int, ...]) -> None:
     assert sorted(summary["case"]) == sorted(f"{c}-s{s}" for c in cases for s in seeds)
     assert sorted(set(summary["base_case"])) == sorted(cases)
     shared = summary["base_case"] != "paper-oracle"  # the oracle's twin is in its run
-    assert (summary[shared]["twin"] == "paper-nojad-s" + summary["seed"].astype(str)).all()
-    assert (summary[~shared]["twin"] == summary["case"] + "/twin").all()
+    own = summary[~shared]
+    assert (summary[shared]["twin"] == "paper-nojad-s" + summary[shared]["seed"].astype(str)).all()
+    assert (own["twin"] == own["case"] + "/twin").all()
     assert summary["outcome"].isin(["proper", "under", "over"]).all()
-    assert (summary[~shared]["plan_error_s"].abs() < 1e-9).all()  # the true shadow
+    assert (own["plan_error_s"].abs() < 1e-9).all()  # the true shadow
     text = (out / "RESULTS.md").read_text()
     assert "| claim of the paper | rule | holds here | numbers |" in text
     assert "With DA, UE and OE both end proper | holds on ≥ 90% of seeds |" in text
