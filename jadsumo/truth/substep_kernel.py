@@ -15,8 +15,8 @@ Within one call the driver parameters and the AbV's command are held: the clock 
 step at the truth steps where a ``[driver]`` change takes effect or the controller decides (a
 control step), so a control step shorter than SUMO's, or not aligned with it, stays exact.
 
-numba's cache is keyed on this file only: after editing :mod:`jadsumo.truth.kernel` or
-:mod:`jadsumo.truth.fuel`, touch this file too (or clear the cache) so that it is recompiled.
+The compiled cache is stamped with every compiled source (:func:`jadsumo.numeric.njit`), so an
+edit of :mod:`jadsumo.truth.kernel` or :mod:`jadsumo.truth.fuel` recompiles this file too.
 """
 
 from __future__ import annotations
