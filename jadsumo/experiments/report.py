@@ -110,10 +110,11 @@ def paper_plan(
     if total > MAX_RUNS:
         raise SweepError(
             f"--seeds: the paper set would be {total} runs ({len(named)} cases × {len(seeds)} "
-            f"seeds + {len(extra)} × {len(sens_seeds)} --sensitivity-seeds), more than "
+            f"seeds + {len(extra)} × {len(sens_seeds)} --sensitivity-seeds + {BOUND}), more than "
             f"{MAX_RUNS}; give fewer seeds"
         )
-    specs = replicate(named, seeds) + replicate(extra, sens_seeds) + [Case(BOUND, BOUND)]
+    bound = Case(BOUND, BOUND, (f"seed={seeds[0]}",))  # deterministic: any reporting seed
+    specs = replicate(named, seeds) + replicate(extra, sens_seeds) + [bound]
     return plan(resolve(specs, overrides))
 
 

@@ -15,11 +15,12 @@ import pytest
 
 from jadsumo.cli.commands import main
 from jadsumo.experiments.executors import LocalExecutor, Result, Run, run_one
-from jadsumo.experiments.grid import expand_grid, plan, truth_key
+from jadsumo.experiments.grid import Plan, expand_grid, plan, truth_key
 from jadsumo.experiments.paper import paper_cases, resolve, sensitivity_cases
 from jadsumo.experiments.sweep import execute, summarise
 from jadsumo.rundir import MARKER, write_marker
 from jadsumo.scenario.loading import load_scenario
+from jadsumo.scenario.schema import Scenario
 
 SHORT = ["duration_s=300.0", "demand.time_s=[0.0]", "demand.flow_veh_h=[1500.0]"]
 
@@ -101,6 +102,10 @@ def test_seeds_run_every_case_at_every_seed_each_with_its_own_twin(tmp_path: Pat
     assert list(s["seed"]) == [4, 5]
 
 
+def runs_of(p: Plan) -> dict[str, Scenario]:
+    return {r.name: r.scenario for r in p.runs}
+
+
 def test_paper_seeds_give_one_twin_per_seed_and_default_to_reporting_seeds() -> None:
     from jadsumo.experiments.report import paper_plan
 
@@ -109,7 +114,8 @@ def test_paper_seeds_give_one_twin_per_seed_and_default_to_reporting_seeds() -> 
         "paper-ue-da-s3": "paper-nojad-s3",
         "paper-ue-da-s8": "paper-nojad-s8",
     }
-    assert len(p.runs) == len(p.cases) == 14  # each seed's paper-nojad is its twin
+    assert len(p.runs) == len(p.cases) == 8 * 2 + 1  # each seed's paper-nojad is its twin
+    assert runs_of(p)["paper-uniform"].demand.arrivals == "uniform"
     runs = {r.name: r.scenario for r in p.runs}
     assert runs["paper-oe-noda-s8"].seed == runs["paper-nojad-s8"].seed == 8
     default = paper_plan("small", True, ())
@@ -117,7 +123,7 @@ def test_paper_seeds_give_one_twin_per_seed_and_default_to_reporting_seeds() -> 
     assert seeds == set(range(101, 111)) and not seeds & set(range(1, 7))  # no tuning seed
     sens = {c.scenario.seed for c in default.cases if not c.name.startswith("paper-")}
     assert sens == {101, 102, 103}
-    assert len(default.runs) == 7 * 10 + (14 + 17) * 3
+    assert len(default.runs) == 8 * 10 + (14 + 17) * 3 + 1  # + paper-uniform, once
 
 
 BAD_GRIDS = [
