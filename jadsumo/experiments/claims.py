@@ -186,7 +186,7 @@ def _oracle_claims(by: BySeed) -> list[Claim]:
             "With DA, proper JAD does as well as the oracle (ΔATT with DA − oracle, paired by "
             "seed)",
             "the paired difference's upper end ≥ 0",
-            gap.n > 0 and gap.mean + gap.half_width >= 0.0, [gap], fmt(gap),
+            gap.n > 0 and gap.high >= 0.0, [gap], fmt(gap),
         ),
     ]  # fmt: skip
 

@@ -79,7 +79,7 @@ def sequential_claims(seq: pd.DataFrame) -> list[Claim]:
         ),
         interval_claim(
             "The oracle is at least as good as DA (ΔATT oracle − DA, paired by seed)",
-            "upper end ≥ 0", vs_oracle.n > 0 and vs_oracle.mean + vs_oracle.half_width >= 0.0,
+            "upper end ≥ 0", vs_oracle.n > 0 and vs_oracle.high >= 0.0,
             [vs_oracle], fmt(vs_oracle),
         ),
         interval_claim(
