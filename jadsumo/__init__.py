@@ -23,7 +23,7 @@ _PUBLIC = {
     "Run": "jadsumo.experiments.api",
     "Scenario": "jadsumo.scenario.schema",
     "load_scenario": "jadsumo.scenario.loading",
-    "list_presets": "jadsumo.scenario.loading",
+    "list_presets": "jadsumo.scenario.preset_files",
     "ScenarioError": "jadsumo.scenario.errors",
 }
 __all__ = ["__version__", *_PUBLIC]

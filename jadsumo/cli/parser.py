@@ -12,7 +12,7 @@ from typing import NoReturn
 from jadsumo import __version__
 from jadsumo.cli.examples import epilog
 from jadsumo.experiments.grid import MAX_RUNS
-from jadsumo.scenario.loading import list_presets
+from jadsumo.scenario.preset_files import list_presets
 
 EXIT_OK, EXIT_FAIL, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
 

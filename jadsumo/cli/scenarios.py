@@ -10,7 +10,8 @@ import argparse
 import tomli_w
 
 from jadsumo.cli.parser import EXIT_OK
-from jadsumo.scenario.loading import list_presets, load_scenario, preset_description
+from jadsumo.scenario.loading import load_scenario
+from jadsumo.scenario.preset_files import list_presets, preset_description
 
 __all__ = ["cmd_presets", "cmd_show"]
 

@@ -17,19 +17,17 @@ from __future__ import annotations
 
 import tomllib
 import typing
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
 from jadsumo.scenario.errors import ScenarioError
+from jadsumo.scenario.preset_files import list_presets, preset_data, read_toml, resolve_base
 from jadsumo.scenario.schema import Scenario, build_scenario, set_dotted
 
 __all__ = [
     "first_difference",
-    "list_presets",
     "load_scenario",
     "parse_override",
-    "preset_description",
 ]
 
 
@@ -37,60 +35,6 @@ IGNORED_SECTIONS = ("provenance",)  # written into run directories; ignored when
 
 
 # --------------------------------------------------------------------------- loading
-
-
-def list_presets() -> list[str]:
-    """Names of the presets shipped with the package."""
-    files = resources.files("jadsumo.scenario.presets").iterdir()
-    return sorted(p.name.removesuffix(".toml") for p in files if p.name.endswith(".toml"))
-
-
-def preset_description(name: str) -> str:
-    """A preset's one-line description: the first comment line of its TOML file."""
-    if name not in list_presets():
-        raise ScenarioError(
-            f"preset: unknown preset {name!r}; allowed: {', '.join(list_presets())}"
-        )
-    text = resources.files("jadsumo.scenario.presets").joinpath(f"{name}.toml").read_text("utf-8")
-    first = text.lstrip().splitlines()[0] if text.strip() else ""
-    return first.removeprefix("#").strip() if first.startswith("#") else ""
-
-
-def _read_toml(text: str, origin: str) -> dict[str, Any]:
-    try:
-        return tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{origin}: malformed TOML: {exc}") from None
-
-
-def _preset_data(name: str, seen: tuple[str, ...] = ()) -> dict[str, Any]:
-    if name in seen:
-        raise ScenarioError(f"base: preset {name!r} includes itself ({' -> '.join(seen)})")
-    if name not in list_presets():
-        raise ScenarioError(
-            f"preset: unknown preset {name!r}; allowed: {', '.join(list_presets())}"
-        )
-    text = resources.files("jadsumo.scenario.presets").joinpath(f"{name}.toml").read_text("utf-8")
-    return _resolve_base(_read_toml(text, f"preset {name}"), (*seen, name))
-
-
-def _resolve_base(data: dict[str, Any], seen: tuple[str, ...] = ()) -> dict[str, Any]:
-    base = data.pop("base", None)
-    if base is None:
-        return data
-    if not isinstance(base, str):
-        raise ScenarioError(f"base: must be a preset name (string), got {base!r}")
-    merged = _preset_data(base, seen)
-    _merge(merged, data)
-    return merged
-
-
-def _merge(into: dict[str, Any], new: dict[str, Any]) -> None:
-    for key, value in new.items():
-        if isinstance(value, dict) and isinstance(into.get(key), dict):
-            _merge(into[key], value)
-        else:
-            into[key] = value
 
 
 def parse_override(text: str) -> tuple[str, Any]:
@@ -137,10 +81,10 @@ def load_scenario(
             text = path.read_text("utf-8")
         except (OSError, UnicodeDecodeError) as exc:
             raise ScenarioError(f"scenario: cannot read {str(path)!r}: {exc}") from None
-        data = _resolve_base(_read_toml(text, str(path)))
+        data = resolve_base(read_toml(text, str(path)))
         _absolute_files(data, path.parent)
     else:
-        data = _preset_data(str(source))
+        data = preset_data(str(source))
     for section in IGNORED_SECTIONS:
         data.pop(section, None)
     for item in overrides:

@@ -22,6 +22,7 @@ from typing import Any, Literal
 from jadsumo.scenario.coerce import coerce_value
 from jadsumo.scenario.errors import ScenarioError, did_you_mean
 from jadsumo.scenario.model_sections import CTM, JAD, Estimation, Output
+from jadsumo.scenario.preset_files import preset_data
 from jadsumo.scenario.validation import validate
 
 __all__ = [
@@ -141,8 +142,11 @@ class Detectors:
 
 @dataclass(frozen=True)
 class Scenario:
-    """A complete, validated scenario. Build it with
-    :func:`~jadsumo.scenario.loading.load_scenario`."""
+    """A complete, validated scenario: every way of building one (``Scenario(...)``,
+    :func:`dataclasses.replace`, :meth:`replace`, :meth:`preset`,
+    :func:`~jadsumo.scenario.loading.load_scenario`) checks it, and a bad field raises
+    :class:`~jadsumo.scenario.errors.ScenarioError` with the same one-line message as the
+    command line."""
 
     name: str = "default"  # the run's name (its default directory: runs/<name>)
     seed: int = 1  # every random stream (arrivals, loop noise) derives from it
@@ -156,6 +160,18 @@ class Scenario:
     estimation: Estimation = field(default_factory=Estimation)
     jad: JAD = field(default_factory=JAD)
     output: Output = field(default_factory=Output)
+
+    def __post_init__(self) -> None:
+        validate(self)
+
+    @classmethod
+    def preset(cls, name: str, overrides: dict[str, Any] | None = None) -> Scenario:
+        """The packaged preset ``name`` (see :func:`~jadsumo.scenario.preset_files.list_presets`),
+        with ``{"section.key": value}`` overrides applied as in :meth:`replace`."""
+        data = preset_data(name)
+        for key, value in (overrides or {}).items():
+            set_dotted(data, key, value)
+        return build_scenario(data)
 
     def to_dict(self) -> dict[str, Any]:
         """The scenario as a plain TOML-ready dict (tuples become lists)."""
@@ -271,6 +287,4 @@ def build_scenario(data: dict[str, Any]) -> Scenario:
     for name, cls in SECTIONS.items():
         if name in data:
             kwargs[name] = _build_section(name, cls, data[name])
-    scenario = Scenario(**kwargs)
-    validate(scenario)
-    return scenario
+    return Scenario(**kwargs)  # validated by Scenario.__post_init__

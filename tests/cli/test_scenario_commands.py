@@ -16,7 +16,8 @@ from jadsumo.cli.commands import COMMANDS, main
 from jadsumo.cli.examples import EXAMPLES
 from jadsumo.cli.parser import build_parser
 from jadsumo.cli.summary import recorded_wall_s, run_summary
-from jadsumo.scenario.loading import list_presets, load_scenario
+from jadsumo.scenario.loading import load_scenario
+from jadsumo.scenario.preset_files import list_presets
 
 
 def test_presets_lists_every_preset_with_its_first_comment_line(

@@ -3,6 +3,7 @@ and the same output rules as the command line."""
 
 from __future__ import annotations
 
+import dataclasses
 import gc
 import os
 import subprocess
@@ -35,13 +36,22 @@ def test_the_public_names() -> None:
         dir(jadsumo)
     )
     assert jadsumo.Scenario is Scenario and jadsumo.ScenarioError is ScenarioError
+    proper = jadsumo.Scenario.preset("paper-proper-da", {"seed": 7})
+    assert proper == jadsumo.load_scenario("paper-proper-da", ["seed=7"])
+    assert proper.jad.enabled and proper.seed == 7
     with pytest.raises(AttributeError, match="no attribute 'nope'"):
         jadsumo.nope  # noqa: B018
 
 
 def test_a_scenario_built_in_python_is_validated() -> None:
     with pytest.raises(ScenarioError, match=r"duration_s = -5.0: must be in \(0, 86400\]"):
-        jadsumo.run(Scenario(duration_s=-5.0))
+        Scenario(duration_s=-5.0)  # at construction, not only when it runs
+    with pytest.raises(ScenarioError, match=r"seed = -1: must be in \[0, "):
+        dataclasses.replace(Scenario(), seed=-1)
+    with pytest.raises(ScenarioError, match=r"driver\.T_s = -1\.0: must be in"):
+        Scenario.preset("default", {"driver.T_s": -1.0})
+    with pytest.raises(ScenarioError, match="unknown preset 'nope'"):
+        Scenario.preset("nope")
     with pytest.raises(ScenarioError, match=r"driver\.T_s = -1\.0: must be in"):
         jadsumo.run("ci-breakdown", driver__T_s=-1.0)
 

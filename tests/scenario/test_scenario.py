@@ -9,7 +9,8 @@ import pytest
 from jadsumo.cli.commands import main
 from jadsumo.rundir import write_toml
 from jadsumo.scenario.errors import ScenarioError
-from jadsumo.scenario.loading import list_presets, load_scenario, parse_override
+from jadsumo.scenario.loading import load_scenario, parse_override
+from jadsumo.scenario.preset_files import list_presets
 from jadsumo.scenario.schema import Scenario
 
 
