@@ -310,11 +310,24 @@ def cmd_estimators(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_plan_error(args: argparse.Namespace) -> int:
+    from jadsumo.cli.plan_error import plan_error_table, wide
+
+    table = wide(plan_error_table(args))
+    print("plan error [s] (last t_ep minus the twin AbV's time at p_ep), by what is taken from "
+          "the twin's true traffic:")  # fmt: skip
+    print(table.round(1).to_string())
+    if len(table) > 1:
+        print(table.agg(["mean", "std"]).round(1).to_string())
+    return EXIT_OK
+
+
 COMMANDS = {
     "run": cmd_run,
     "plot": cmd_plot,
     "estimate": cmd_estimate,
     "estimators": cmd_estimators,
+    "plan-error": cmd_plan_error,
     "replay": cmd_replay,
     "paper": cmd_paper,
     "sweep": cmd_sweep,

@@ -21,11 +21,15 @@ EXAMPLES: dict[str, list[tuple[str, str]]] = {
             "the open loop from other initial parameters",
         ),
     ],
+    "plan-error": [
+        ("jadsumo plan-error runs/pda", "a JAD run (with its own twin/): each source's share"),
+        ("jadsumo plan-error runs/paper/paper-proper-da-s10*", "the paper's runs over seeds"),
+    ],
     "paper": [
         ("jadsumo paper --dry-run", "list the paper set's runs, write nothing"),
         (
             "jadsumo paper --jobs 2",
-            "the whole set into runs/paper/ (173 runs at the paper step: ~45 min on 2 idle cores)",
+            "the whole set into runs/paper/ (174 runs at the paper step: ~45 min on 2 idle cores)",
         ),
         (
             "jadsumo paper --sensitivity none --no-robustness",

@@ -11,6 +11,7 @@ from typing import NoReturn
 
 from jadsumo import __version__
 from jadsumo.cli.examples import epilog
+from jadsumo.cli.plan_error import add_plan_error_args
 from jadsumo.experiments.grid import MAX_RUNS
 from jadsumo.scenario.preset_files import list_presets
 
@@ -84,6 +85,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_plot(sub)
     _add_estimate(sub)
     _add_estimators(sub)
+    add_plan_error_args(_command(sub, "plan-error", "where a JAD run's plan error comes from"))
     _add_paper(sub)
     _add_sweep(sub)
     _add_replay(sub)

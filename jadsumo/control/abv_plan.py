@@ -31,12 +31,14 @@ cell's) at ``t_s``, carried ``carry_s`` ahead (the controller's motion model or 
 
 @dataclass
 class Prediction:
-    """One prediction of an AbV's end time (``t_ep_s`` None: none within the horizon)."""
+    """One prediction of an AbV's end time (``t_ep_s`` None: none within the horizon) from
+    the shadow at ``shadow_pos_m`` with speed ``shadow_speed_mps`` (None: its cell's)."""
 
     t_s: float
     shadow_pos_m: float
     t_ep_s: float | None
     abv: int = 1
+    shadow_speed_mps: float | None = None
 
 
 @dataclass
@@ -90,17 +92,25 @@ class AbVPlan:
             )
             self.t_ep = None
         # else: the carried shadow has passed p_ep: keep the last t_ep
-        self.predictions.append(Prediction(t_s, shadow, self.t_ep, self.number))
+        self.predictions.append(Prediction(t_s, shadow, self.t_ep, self.number, v0))
         return warning
 
     def predictions_table(self) -> pd.DataFrame:
-        """``abv, t_s, shadow_pos_m, t_ep_s`` (NaN where no t_ep could be predicted)."""
+        """``abv, t_s, shadow_pos_m, shadow_speed_mps, t_ep_s`` (NaN where no t_ep could be
+        predicted, or where the shadow took its cell's speed)."""
         return pd.DataFrame(
             {
                 "abv": pd.Series([p.abv for p in self.predictions], dtype="int64"),
                 "t_s": pd.Series([p.t_s for p in self.predictions], dtype="float64"),
                 "shadow_pos_m": pd.Series(
                     [p.shadow_pos_m for p in self.predictions], dtype="float64"
+                ),
+                "shadow_speed_mps": pd.Series(
+                    [
+                        math.nan if p.shadow_speed_mps is None else p.shadow_speed_mps
+                        for p in self.predictions
+                    ],
+                    dtype="float64",
                 ),
                 "t_ep_s": pd.Series(
                     [math.nan if p.t_ep_s is None else p.t_ep_s for p in self.predictions],

@@ -60,12 +60,40 @@ from jadsumo.control.oracle import TwinOracle
 from jadsumo.control.shadow import ShadowResult
 from jadsumo.control.shadow import shadow_trajectory as walk_shadow
 from jadsumo.control.shadow_bounded import bounded_shadow
+from jadsumo.estimation.ctm import CTMGrid
 from jadsumo.estimation.periodic import PeriodicEstimation
 from jadsumo.numeric import FloatArray
 from jadsumo.scenario.schema import Scenario
 from jadsumo.truth.drivers import driver_at
 
 log = logging.getLogger(__name__)
+
+
+def shadow_through(
+    states: FloatArray,
+    theta: FloatArray,
+    scenario: Scenario,
+    grid: CTMGrid,
+    p0_m: float,
+    v0_mps: float | None,
+    t_s: float,
+    carry_s: float | None = None,
+) -> ShadowResult:
+    """The shadow from ``p0_m`` at ``t_s`` through predicted CTM ``states`` (rows every Δt_s,
+    parameters ``theta``) by the motion model of ``jad.shadow``; a bounded shadow without a
+    speed starts at its cell's. The controller's prediction, and its offline replay
+    (:func:`jadsumo.analysis.plan_sources.replay_predictions`)."""
+    jad = scenario.jad
+    if jad.shadow == "paper":
+        return walk_shadow(p0_m, t_s, states, grid, theta, jad.p_ep_m, carry_s)
+    speeds = equilibrium_speed(states, theta, grid)
+    if v0_mps is None:
+        v0_mps = float(speeds[0, min(int(p0_m // grid.cell_m), grid.n_cells - 1)])
+    driver = driver_at(scenario, t_s)
+    return bounded_shadow(
+        p0_m, v0_mps, t_s, speeds, grid, float(theta[0]), jad.p_ep_m, driver, scenario.road,
+        carry_s,
+    )  # fmt: skip
 
 
 class JADController:
@@ -176,19 +204,10 @@ class JADController:
     ) -> ShadowResult:
         """The shadow from ``p0_m`` now through the states predicted from the estimate, by the
         motion model of ``jad.shadow``; a bounded shadow without a speed starts at its cell's."""
-        est, grid = self.est.estimator, self.est.grid
-        states = self._states()
-        if self.jad.shadow == "paper":
-            return walk_shadow(p0_m, t_s, states, grid, est.theta, self.jad.p_ep_m, carry_s)
-        speeds = equilibrium_speed(states, est.theta, grid)
-        if v0_mps is None:
-            v0_mps = float(speeds[0, min(int(p0_m // grid.cell_m), grid.n_cells - 1)])
-        v_fr = float(est.theta[0])
-        driver = driver_at(self.scenario, t_s)
-        return bounded_shadow(
-            p0_m, v0_mps, t_s, speeds, grid, v_fr, self.jad.p_ep_m, driver,
-            self.scenario.road, carry_s,
-        )  # fmt: skip
+        est = self.est.estimator
+        return shadow_through(
+            self._states(), est.theta, self.scenario, self.est.grid, p0_m, v0_mps, t_s, carry_s
+        )
 
     def _oracle_walk(self, vehicle: str) -> Walk:
         """The oracle's shadow: the twin's trajectory of ``vehicle`` (:class:`TwinOracle`)."""
@@ -272,7 +291,8 @@ class JADController:
 
     # -- tables ------------------------------------------------------------------------------
     def predictions_table(self) -> pd.DataFrame:
-        """``abv, t_s, shadow_pos_m, t_ep_s`` of every AbV (NaN where no t_ep was predicted)."""
+        """``abv, t_s, shadow_pos_m, shadow_speed_mps, t_ep_s`` of every AbV (NaN where no t_ep
+        was predicted)."""
         return _concat([p.predictions_table() for p in self.plans], AbVPlan(0, 0.0))
 
     def abv_table(self) -> pd.DataFrame:

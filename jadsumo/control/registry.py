@@ -63,7 +63,7 @@ class Controller(Protocol):
         ...
 
     def predictions_table(self) -> pd.DataFrame:
-        """``predictions.parquet``: ``abv, t_s, shadow_pos_m, t_ep_s``."""
+        """``predictions.parquet``: ``abv, t_s, shadow_pos_m, shadow_speed_mps, t_ep_s``."""
         ...
 
     def abv_table(self) -> pd.DataFrame:

@@ -12,20 +12,12 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from jadsumo.experiments.run import run_scenario
 from jadsumo.scenario.loading import load_scenario
 
 pytestmark = pytest.mark.sumo
 
-JAD = ["jad.abv=true", "jad.enabled=true", "jad.abv_depart_s=900.0", "driver.step_s=0.1",
-       "sumo.step_s=0"]  # fmt: skip
-
-
-@pytest.fixture(scope="module")
-def jad_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    out = tmp_path_factory.mktemp("jad") / "run"
-    run_scenario(load_scenario("ci-breakdown", JAD), out, progress=False)
-    return out
+# the run itself is tests/conftest.py's session fixture ``jad_run`` (its plan error is
+# tests/analysis/test_plan_sources.py)
 
 
 def test_jad_run_writes_the_contract_and_its_twin(jad_run: Path) -> None:
@@ -90,7 +82,7 @@ def test_abv_follows_the_jad_law(jad_run: Path) -> None:
 
 def test_predictions_carry_the_shadow(jad_run: Path) -> None:
     pred = pd.read_parquet(jad_run / "predictions.parquet")
-    assert list(pred.columns) == ["abv", "t_s", "shadow_pos_m", "t_ep_s"]
+    assert list(pred.columns) == ["abv", "t_s", "shadow_pos_m", "shadow_speed_mps", "t_ep_s"]
     assert (pred["abv"] == 1).all()
     assert len(pred) >= 3
     assert (np.diff(pred.t_s) == 60.0).all()

@@ -113,7 +113,7 @@ def test_the_tables_have_one_row_block_per_abv() -> None:
     jad.assign("v00020")
     jad.record(900.0, 50.0, 20.0, 19.9, "slow-in")
     pred, abv, disp = jad.predictions_table(), jad.abv_table(), jad.dispatch_table()
-    assert list(pred.columns) == ["abv", "t_s", "shadow_pos_m", "t_ep_s"]
+    assert list(pred.columns) == ["abv", "t_s", "shadow_pos_m", "shadow_speed_mps", "t_ep_s"]
     assert set(pred["abv"]) == {1}
     assert abv[["abv", "vehicle", "t_s"]].values.tolist() == [
         [1, "v00010", 700.0], [2, "v00020", 900.0]
