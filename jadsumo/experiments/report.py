@@ -34,6 +34,11 @@ from jadsumo.experiments.paper import (
     results_markdown,
     sensitivity_cases,
 )
+from jadsumo.experiments.plan_sources_section import (
+    DA_CASES,
+    plan_sources_markdown,
+    plan_sources_table,
+)
 from jadsumo.experiments.robustness import robustness_cases, robustness_markdown, robustness_summary
 from jadsumo.experiments.run import check_detectors_match
 from jadsumo.experiments.sequential import SEQUENTIAL_CASES, sequential_markdown
@@ -192,6 +197,22 @@ def _estimator_section(out: Path, p: Plan, named: pd.DataFrame, jobs: int, log: 
     return estimators_markdown(table, PAPER_BASELINE)
 
 
+def _plan_sources_section(out: Path, p: Plan, named: pd.DataFrame, jobs: int, log: Any) -> str:
+    """Where the DA cases' plan errors come from (:mod:`jadsumo.experiments.plan_sources_section`),
+    with ``out/plan_sources.csv``; "" when no DA run was dispatched."""
+    pairs: dict[tuple[str, int], tuple[Path, Path]] = {}
+    for row in named[named["base_case"].isin(DA_CASES)].itertuples():
+        run, twin = out / str(row.case), _twin_dir(out, p, str(row.case))
+        if (run / "predictions.parquet").is_file() and (twin / "metrics.json").is_file():
+            pairs[(str(row.base_case), int(cast(int, row.seed)))] = (run, twin)
+    if not pairs:
+        return ""
+    log(f"plan error: the predictions of {len(pairs)} DA runs replayed from their twins")
+    table = plan_sources_table(pairs, jobs)
+    write_atomic(out / "plan_sources.csv", table.to_csv(index=False).encode("utf-8"))
+    return plan_sources_markdown(table)
+
+
 def write_paper_report(
     out: Path,
     p: Plan,
@@ -227,6 +248,8 @@ def write_paper_report(
         sections += (sequential_markdown(seq),)
     if robustness:
         sections += (robustness_markdown(robustness_summary(summary)),)
+    plan_sources = _plan_sources_section(out, p, named, max(estimators_jobs, 1), log)
+    sections += (plan_sources,) if plan_sources else ()
     if estimators_jobs > 0:
         section = _estimator_section(out, p, named, estimators_jobs, log)
         sections += (section,) if section else ()

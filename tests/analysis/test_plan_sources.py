@@ -109,3 +109,28 @@ def test_the_command_prints_each_source_and_refuses_a_run_without_jad(
     assert main(["plan-error", str(jad_run / "twin")]) == 2
     assert "plan-error needs a JAD run" in capsys.readouterr().err
     assert main(["plan-error", str(jad_run), str(jad_run), "--twin", str(jad_run / "twin")]) == 2
+
+
+def test_the_results_section_gives_each_case_and_the_pooled_runs() -> None:
+    from jadsumo.experiments.plan_sources_section import plan_sources_markdown
+
+    rows = []
+    for case, errors in (("paper-proper-da", [-2.0, 4.0]), ("paper-oe-da", [1.0, 3.0])):
+        for seed, e in zip((101, 102), errors, strict=True):
+            for k, source in enumerate(SOURCES):
+                value = e + (0.5 if source == "measured inflow" and seed == 102 else 0.0)
+                rows.append((case, seed, source, value if k != 5 else 2 * e))
+    text = plan_sources_markdown(pd.DataFrame(rows, columns=["case", "seed", "source",
+                                                             "plan_error_s"]))  # fmt: skip
+    lines = text.splitlines()
+    assert lines[0] == "## Where the plan error comes from"
+    proper = next(ln for ln in lines if ln.startswith("| paper-proper-da (2) |"))
+    assert proper.split("|")[2].strip() == "+1.0 (4.2)"  # mean and sd of −2 and +4
+    assert next(ln for ln in lines if ln.startswith("| pooled (4) |")).split("|")[2].strip() == (
+        "+1.5 (2.6)"
+    )
+    assert "by more than 0.5 s" in text
+    # "all true" is twice the error: (−4, 8, 2, 6); true state = recorded, so the state's is 0
+    assert "(all true, pooled): +3.0 (5.3) s" in text
+    assert "(recorded − true state): +0.0 (0.0) s" in text
+    assert plan_sources_markdown(pd.DataFrame()) == ""

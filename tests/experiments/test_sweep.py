@@ -421,7 +421,9 @@ def check_paper_dir(out: Path, seeds: tuple[int, ...]) -> None:
     that seed's twin, the per-seed table and the means in RESULTS.md from the runs' own
     metrics, and the figures."""
     from jadsumo.analysis.outcome import jad_metrics
+    from jadsumo.analysis.plan_sources import SOURCES
     from jadsumo.analysis.replication import format_interval, mean_interval
+    from jadsumo.experiments.plan_sources_section import DA_CASES
 
     summary = pd.read_csv(out / "summary.csv")
     cases = [c.name for c in paper_cases()[1:]]
@@ -456,6 +458,15 @@ def check_paper_dir(out: Path, seeds: tuple[int, ...]) -> None:
         assert format_interval(mean_interval(list(att)), " s") in line, line
     for fig in ["fig6_benefits.png", *(f"fig5_{c}.png" for c in cases)]:
         assert (out / fig).stat().st_size > 10_000, fig
+    # where each DA run's plan error comes from: the replay of its recorded inputs is its own
+    sources = pd.read_csv(out / "plan_sources.csv")
+    da = summary[summary["base_case"].isin(DA_CASES)]
+    assert len(sources) == len(da) * len(SOURCES) and len(da) == 3 * len(seeds)
+    recorded = sources[sources["source"] == "recorded"].set_index(["case", "seed"])
+    for row in da.itertuples():
+        got = recorded.loc[(row.base_case, row.seed), "plan_error_s"]
+        assert got == pytest.approx(row.plan_error_s, abs=1e-6), row.case
+    assert "## Where the plan error comes from" in text
     assert [p.name for p in out.glob(".*")] == [MARKER]  # no temporary left
 
 
