@@ -85,7 +85,7 @@ def test_the_oracles_first_abv_steers_for_the_twins_end_time(tmp_path: Path) -> 
     assert m["n_abvs"] == 1
     twin = pd.read_parquet(tmp_path / "run" / "twin" / "trajectories.parquet")
     t_true = _crossing(twin, m["abv_vehicle"], s.jad.p_ep_m)  # sampled every 1 s
-    pred = pd.read_parquet(tmp_path / "run" / "predictions.parquet").dropna()
+    pred = pd.read_parquet(tmp_path / "run" / "predictions.parquet").dropna(subset=["t_ep_s"])
     assert len(pred) > 3 and pred.t_ep_s.nunique() == 1  # the truth does not change
     assert abs(pred.t_ep_s.iloc[0] - t_true) <= s.output.trajectory_period_s
     assert m["plan_error_s"] == pytest.approx(0.0, abs=1e-9)  # the plan is the true end time
