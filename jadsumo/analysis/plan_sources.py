@@ -22,12 +22,14 @@ directory's tables use them.
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import json
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -36,12 +38,18 @@ from jadsumo.analysis.outcome import vehicle_crossing
 from jadsumo.control.controller import shadow_through
 from jadsumo.control.forecast import InflowForecast, predict_states
 from jadsumo.estimation.ctm import CTMGrid
+from jadsumo.estimation.periodic import PeriodicEstimation
 from jadsumo.numeric import FloatArray
+from jadsumo.scenario.errors import ScenarioError
 from jadsumo.scenario.loading import load_scenario
 from jadsumo.scenario.schema import Scenario
 from jadsumo.units import veh_h_to_si
 
-__all__ = ["SOURCES", "RunRecords", "plan_error_sources", "replay_predictions"]
+__all__ = ["SOURCES", "RunRecords", "plan_error_sources", "re_estimated", "replay_predictions"]
+
+WHAT_IF_SECTIONS = ("estimation", "ctm")
+"""The sections :func:`re_estimated` may change: the estimate and the CTM it runs on, not the
+traffic (the truth, the loops, the controller's law are the run's)."""
 
 SOURCES: dict[str, tuple[str, str, str]] = {
     "recorded": ("estimate", "estimate", "persistence"),
@@ -96,6 +104,39 @@ class RunRecords:
             ),
             fd_true={k: float("nan") if v is None else float(v) for k, v in fd.items()},
         )
+
+
+def re_estimated(rec: RunRecords, overrides: Mapping[str, Any]) -> RunRecords:
+    """``rec`` with the estimate made again from the run's own loop data
+    (``detectors.parquet``, through :class:`~jadsumo.estimation.periodic.PeriodicEstimation`,
+    as ``jadsumo estimate`` does) under ``{"estimation.x": value, "ctm.y": value}``: the plan
+    error these settings would have given, the AbV dispatched as it was. The traffic ahead of
+    the AbV is the twin's whatever it did, so this is exact for the traffic the plan depends on
+    and approximate only where the loops behind it feed the estimate ahead.
+
+    Raises:
+        ScenarioError: a field outside :data:`WHAT_IF_SECTIONS`, or one that moves the cells
+            (the twin's truth is on the run's cells), or a bad value.
+    """
+    for key in overrides:
+        if key.split(".")[0] not in WHAT_IF_SECTIONS:
+            raise ScenarioError(
+                f"{key}: plan-error changes only the estimate ({', '.join(WHAT_IF_SECTIONS)}.*)"
+            )
+    scenario = rec.scenario.replace(dict(overrides))
+    grid = CTMGrid.from_scenario(scenario)
+    if grid.n_cells != rec.grid.n_cells or grid.cell_m != rec.grid.cell_m:
+        raise ScenarioError("ctm.cell_m: plan-error cannot move the cells (the twin's truth is "
+                            "on the run's cells)")  # fmt: skip
+    est = PeriodicEstimation(scenario)
+    est.feed(rec.detectors)
+    return dataclasses.replace(
+        rec,
+        scenario=scenario,
+        grid=grid,
+        estimates=est.estimates_table(),
+        parameters=est.parameters_table().set_index("t_s"),
+    )
 
 
 def _cells(table: pd.DataFrame, t_s: float, column: str) -> FloatArray:

@@ -316,6 +316,8 @@ def cmd_plan_error(args: argparse.Namespace) -> int:
     table = wide(plan_error_table(args))
     print("plan error [s] (last t_ep minus the twin AbV's time at p_ep), by what is taken from "
           "the twin's true traffic:")  # fmt: skip
+    if args.overrides:
+        print(f"(the estimate made again from the loop data with {', '.join(args.overrides)})")
     print(table.round(1).to_string())
     if len(table) > 1:
         print(table.agg(["mean", "std"]).round(1).to_string())

@@ -27,6 +27,15 @@ def add_plan_error_args(p: argparse.ArgumentParser) -> None:
         "sweep's summary.csv names)",
     )
     p.add_argument("--csv", type=Path, help="also write the long table (run, abv, source, ...)")
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="SECTION.KEY=VALUE",
+        help="what if: make the estimate again from the run's loop data with this estimation.* "
+        "or ctm.* setting (repeatable), then replay",
+    )
 
 
 def twin_of(run: Path, given: Path | None = None) -> Path:
@@ -47,7 +56,10 @@ def twin_of(run: Path, given: Path | None = None) -> Path:
 
 def plan_error_table(args: argparse.Namespace) -> pd.DataFrame:
     """The long table of every RUN_DIR: ``run, abv, source, t_ep_s, plan_error_s``."""
-    from jadsumo.analysis.plan_sources import RunRecords, plan_error_sources
+    from jadsumo.analysis.plan_sources import RunRecords, plan_error_sources, re_estimated
+    from jadsumo.scenario.loading import parse_override
+
+    what_if = dict(parse_override(item) for item in args.overrides)
 
     if args.twin is not None and len(args.run_dirs) > 1:
         raise RunDataError("--twin: only with a single RUN_DIR")
@@ -58,6 +70,7 @@ def plan_error_table(args: argparse.Namespace) -> pd.DataFrame:
         except FileNotFoundError as exc:
             raise RunDataError(f"{exc}; plan-error needs a JAD run") from None
         rec = RunRecords.load(run, twin_of(run, args.twin))
+        rec = re_estimated(rec, what_if) if what_if else rec
         parts.append(plan_error_sources(rec).assign(run=run.name))
     table = pd.concat(parts, ignore_index=True)[["run", "abv", "source", "t_ep_s", "plan_error_s"]]
     if args.csv is not None:

@@ -134,3 +134,29 @@ def test_the_results_section_gives_each_case_and_the_pooled_runs() -> None:
     assert "(all true, pooled): +3.0 (5.3) s" in text
     assert "(recorded − true state): +0.0 (0.0) s" in text
     assert plan_sources_markdown(pd.DataFrame()) == ""
+
+
+@pytest.mark.sumo
+def test_the_estimate_made_again_from_the_loop_data_is_the_runs_own(jad_run: Path) -> None:
+    from jadsumo.analysis.plan_sources import re_estimated
+    from jadsumo.scenario.errors import ScenarioError
+
+    rec = RunRecords.load(jad_run, jad_run / "twin")
+    again = re_estimated(rec, {})
+    np.testing.assert_allclose(
+        again.estimates["density_veh_km"], rec.estimates["density_veh_km"], rtol=0, atol=1e-9
+    )
+    np.testing.assert_allclose(replay_predictions(again)["t_ep_s"], rec.predictions["t_ep_s"],
+                               rtol=0, atol=1e-9)  # fmt: skip
+    other = re_estimated(rec, {"estimation.rho_cr_init_sd_veh_km": 0.5})
+    assert other.scenario.estimation.rho_cr_init_sd_veh_km == 0.5
+    assert not np.allclose(
+        other.parameters["rho_cr_sag_veh_km"], rec.parameters["rho_cr_sag_veh_km"]
+    )
+    with pytest.raises(ScenarioError, match=r"driver\.T_s: plan-error changes only the estimate"):
+        re_estimated(rec, {"driver.T_s": 1.3})
+    with pytest.raises(ScenarioError, match="cannot move the cells"):
+        re_estimated(rec, {"ctm.cell_m": 250.0, "ctm.sag_cells_from_m": 9000.0})
+    with pytest.raises(ScenarioError, match=r"estimation\.flow_sd_veh_h = -1\.0"):
+        re_estimated(rec, {"estimation.flow_sd_veh_h": -1.0})
+    assert main(["plan-error", str(jad_run), "--set", "driver.T_s=1.3"]) == 2
