@@ -66,7 +66,12 @@ def _a(word: str) -> str:
 
 
 def _is_empty_dir(path: Path) -> bool:
-    return path.is_dir() and next(path.iterdir(), None) is None
+    """An empty directory, or one that another writer moved away while we looked (nothing
+    left to protect there)."""
+    try:
+        return path.is_dir() and next(path.iterdir(), None) is None
+    except FileNotFoundError:  # renamed by a concurrent writer between the two calls
+        return True
 
 
 def claim_output(final: Path, kind: str, *, replace: bool = False, option: str = "--out") -> None:
@@ -97,6 +102,8 @@ def claim_output(final: Path, kind: str, *, replace: bool = False, option: str =
     if _is_empty_dir(path):
         return
     found = directory_kind(path)
+    if found is None and not path.exists():
+        return  # another writer moved it away meanwhile: nothing there to protect
     if found is None:
         raise OutputRefused(
             f"{shown}: exists and holds files that jadsumo did not write; nothing was changed, "

@@ -38,7 +38,7 @@ def test_the_reference_page_has_a_row_per_field_and_nothing_else() -> None:
 def test_the_cli_page_has_every_command_help() -> None:
     text = cli_help_markdown()
     for name in ("run", "plot", "estimate", "paper", "sweep", "replay", "net", "bench",
-                 "presets", "show"):  # fmt: skip
+                 "presets", "show", "plan-error"):  # fmt: skip
         assert f"### `jadsumo {name}`" in text
     assert "examples:" in text
 

@@ -86,6 +86,8 @@ class EstimationConfig:
             occupancy [-] (not a scenario field; 0.2, >= 0).
         observation: ``"period-mean"`` (default) or ``"instantaneous"`` (h(x) at the analysis
             time, eq. 10 read literally); not a scenario field.
+        count_sd_veh: Sd of the vehicles-between-two-loops observation from the loops'
+            cumulative counts [veh] (``count_sd_veh``, 0: not assimilated; EKF only).
         ensemble_size: Members of an ensemble filter (``ensemble_size``, 50; >= 2).
         seed: The seed of an ensemble filter's random draws (the scenario's ``seed``, 0).
     """
@@ -107,6 +109,7 @@ class EstimationConfig:
     observation: Literal["period-mean", "instantaneous"] = "period-mean"
     ensemble_size: int = 50
     seed: int = 0
+    count_sd_veh: float = 0.0
 
     def __post_init__(self) -> None:
         # the two settings that are not scenario fields (those are validated with the scenario)
@@ -141,6 +144,7 @@ class EstimationConfig:
             rho_cr_max_vpm=veh_km_to_si(e.rho_cr_max_veh_km),
             observation_period_s=scenario.detectors.period_s,
             ensemble_size=e.ensemble_size,
+            count_sd_veh=e.count_sd_veh,
             seed=scenario.seed,
         )
 

@@ -219,6 +219,22 @@ class EKFEstimator(CTMEstimatorBase):
         self.n_analyses += 1
         self._reset_accumulators()
 
+    def analyse_linear(self, z: FloatArray, h: FloatArray, r_diag: FloatArray) -> None:
+        """A further analysis with a linear measurement ``z = H x + v``, ``v ~ N(0, diag(r))``
+        of the whole state (``h``: shape (k, n_cells + 3)), such as the vehicles between two
+        loops (:meth:`jadsumo.estimation.periodic.PeriodicEstimation.period`): the Kalman
+        update with the Joseph form, then the same clamps as :meth:`analyse`."""
+        if len(z) == 0:
+            return
+        c = self._p @ h.T
+        s = h @ c + np.diag(r_diag)
+        k = np.linalg.solve(s, c.T).T  # S is symmetric: K = C S^-1
+        x = self._x + k @ (z - h @ self._x)
+        a = np.eye(self._x.size) - k @ h
+        p = a @ self._p @ a.T + (k * r_diag) @ k.T
+        self._p = 0.5 * (p + p.T)
+        self._x = np.clip(x, self._lo, self._hi)
+
     @property
     def density_sd(self) -> FloatArray:
         """Density sd [veh/m] = sqrt(diag P) of the density block."""

@@ -22,6 +22,7 @@ import pandas as pd
 from jadsumo.estimation.base import Estimator
 from jadsumo.estimation.config import EstimationConfig
 from jadsumo.estimation.ctm import CTMGrid
+from jadsumo.estimation.ekf import EKFEstimator
 from jadsumo.estimation.observation import LoopLayout
 from jadsumo.estimation.registry import make_estimator
 from jadsumo.interrupts import raise_if_stop_requested
@@ -58,12 +59,9 @@ class PeriodicEstimation:
         self.layout = LoopLayout.every(
             self.grid, scenario.detectors.spacing_m, scenario.driver.length_m
         )
+        self.estimator_config = EstimationConfig.from_scenario(scenario)
         self.estimator: Estimator = make_estimator(
-            self.method,
-            self.grid,
-            self.grid.theta_ini,
-            self.layout,
-            EstimationConfig.from_scenario(scenario),
+            self.method, self.grid, self.grid.theta_ini, self.layout, self.estimator_config
         )
         self.forecasts_per_period = round(scenario.detectors.period_s / scenario.ctm.step_s)
         self.records: list[_Record] = []
@@ -73,6 +71,8 @@ class PeriodicEstimation:
         # loop confirmation reads them (jad.trigger_confirm, jadsumo.control.confirm)
         self.last_flow_vps: FloatArray | None = None
         self.last_occupancy: FloatArray | None = None
+        # each loop's count since the start [veh] (NaN once a period of it was missing)
+        self.cumulative_veh = np.zeros(self.layout.n_loops)
         self.min_eig: float = np.inf  # smallest covariance eigenvalue seen at an analysis
         self.max_asym: float = 0.0  # largest |P - P^T| seen
 
@@ -89,6 +89,9 @@ class PeriodicEstimation:
             self.estimator.forecast(inflow)
         y = np.concatenate([flow, occ])
         self.estimator.analyse(y, np.isfinite(y))
+        self.cumulative_veh = self.cumulative_veh + flow * self.scenario.detectors.period_s
+        if self.estimator_config.count_sd_veh > 0.0:
+            self._assimilate_counts()
         self._check_finite(t_s)
         p = self.estimator.covariance
         if np.all(np.isfinite(p)):  # the open loop carries no covariance
@@ -103,6 +106,25 @@ class PeriodicEstimation:
                 self.estimator.theta_sd,
             )
         )
+
+    def _assimilate_counts(self) -> None:
+        """The vehicles between each two neighbouring loops whose counts are complete, from
+        their cumulative counts (the road was empty at t = 0), as a linear observation of the
+        cells between them (:meth:`jadsumo.estimation.ekf.EKFEstimator.analyse_linear`, sd
+        ``count_sd_veh``)."""
+        b, n = self.layout.boundary_index, self.grid.n_cells
+        rows, z = [], []
+        for i in range(len(b) - 1):
+            up, down = self.cumulative_veh[i], self.cumulative_veh[i + 1]
+            if np.isfinite(up) and np.isfinite(down) and b[i + 1] > b[i]:
+                h = np.zeros(n + 3)
+                h[b[i] : b[i + 1]] = self.grid.cell_m
+                rows.append(h)
+                z.append(up - down)
+        if rows:
+            sd = self.estimator_config.count_sd_veh
+            analyse = cast(EKFEstimator, self.estimator).analyse_linear
+            analyse(np.array(z), np.array(rows), np.full(len(z), sd * sd))
 
     def _check_finite(self, t_s: float) -> None:
         """Raise :class:`EstimatorFailed` if the estimate (or the EKF's covariance) is no longer

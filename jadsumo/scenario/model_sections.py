@@ -57,6 +57,9 @@ class Estimation:
     v_fr_max_mps: float = 33.3  # upper bound of v_fr (CFL: <= ctm.cell_m/ctm.step_s)
     rho_cr_min_veh_km: float = 10.0  # lower bound of both ρ_cr (clamped likewise)
     rho_cr_max_veh_km: float = 40.0  # upper bound of both ρ_cr
+    # the loops' cumulative counts as a further observation: the vehicles between two loops
+    # (EKF only); its sd [veh]; 0 leaves them out (the paper's filter)
+    count_sd_veh: float = 0.0  # sd of the vehicles-between-loops observation (0: off)
 
 
 @dataclass(frozen=True)

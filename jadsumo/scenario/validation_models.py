@@ -111,6 +111,11 @@ def validate_estimation(s: Scenario) -> None:
     }
     for name, hi in upper.items():
         positive(f"estimation.{name}", getattr(e, name), hi)
+    if not 0.0 <= e.count_sd_veh <= 1000.0:  # a NaN fails too
+        fail("estimation.count_sd_veh", e.count_sd_veh, "must be in [0, 1000] (0: off)")
+    if e.count_sd_veh > 0.0 and e.method != "ekf":
+        need = f"needs estimation.method = 'ekf' (got {e.method!r}); 0 leaves the counts out"
+        fail("estimation.count_sd_veh", e.count_sd_veh, need)
 
 
 def validate_jad(s: Scenario) -> None:

@@ -70,3 +70,36 @@ def test_concurrent_writers_of_one_file(tmp_path: Path) -> None:
     text = path.read_text()
     assert len(set(text.splitlines())) == 1 and len(text.splitlines()) == 1000
     assert sorted(p.name for p in tmp_path.iterdir()) == ["summary.csv"]
+
+
+def test_a_directory_moved_away_while_it_is_checked_is_nothing_to_protect(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The two windows the concurrent writers above hit now and then (a writer with --force
+    renames ``out`` away between another's checks): once between ``is_dir`` and listing it,
+    once between listing it and reading its marker. Neither is an error or a false refusal."""
+    import jadsumo.rundir as rundir
+
+    out = tmp_path / "out"
+    out.mkdir()
+    rundir.write_marker(out, "run")
+    (out / "part0.txt").write_text("x", encoding="utf-8")
+    real_iterdir = Path.iterdir
+
+    def vanished(self: Path):  # type: ignore[no-untyped-def]
+        if self == out.resolve():
+            raise FileNotFoundError(2, "No such file or directory", str(self))
+        return real_iterdir(self)
+
+    monkeypatch.setattr(Path, "iterdir", vanished)
+    rundir.claim_output(out, "run", replace=True)  # listed after it was moved: no error
+    monkeypatch.setattr(Path, "iterdir", real_iterdir)
+    real_kind = rundir.directory_kind
+
+    def moved_then_read(path: Path) -> str | None:
+        if path == out.resolve() and path.exists():
+            path.rename(tmp_path / ".out.old-1")  # the other writer's rename
+        return real_kind(path)
+
+    monkeypatch.setattr(rundir, "directory_kind", moved_then_read)
+    rundir.claim_output(out, "run", replace=True)  # not "holds files jadsumo did not write"
