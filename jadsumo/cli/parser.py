@@ -11,6 +11,7 @@ from typing import NoReturn
 
 from jadsumo import __version__
 from jadsumo.cli.examples import epilog
+from jadsumo.cli.options import add_set_option
 from jadsumo.cli.plan_error import add_plan_error_args
 from jadsumo.experiments.grid import MAX_RUNS
 from jadsumo.scenario.preset_files import list_presets
@@ -27,14 +28,7 @@ def _add_scenario_args(p: argparse.ArgumentParser, positional: bool = True) -> N
             help=f"a scenario TOML file or a preset ({', '.join(list_presets())}); "
             "default: %(default)s",
         )
-    p.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="SECTION.KEY=VALUE",
-        help="override one field (repeatable), e.g. --set driver.step_s=0.01",
-    )
+    add_set_option(p, "override one field (repeatable), e.g. --set driver.step_s=0.01")
 
 
 def _add_executor_args(p: argparse.ArgumentParser) -> None:

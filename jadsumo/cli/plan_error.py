@@ -10,6 +10,7 @@ from pathlib import Path
 
 import pandas as pd
 
+from jadsumo.cli.options import add_set_option
 from jadsumo.rundir import RunDataError, require_run_dir
 
 __all__ = ["add_plan_error_args", "plan_error_table", "twin_of", "wide"]
@@ -27,14 +28,10 @@ def add_plan_error_args(p: argparse.ArgumentParser) -> None:
         "sweep's summary.csv names)",
     )
     p.add_argument("--csv", type=Path, help="also write the long table (run, abv, source, ...)")
-    p.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="SECTION.KEY=VALUE",
-        help="what if: make the estimate again from the run's loop data with this estimation.* "
-        "or ctm.* setting (repeatable), then replay",
+    add_set_option(
+        p,
+        "what if: make the estimate again from the run's loop data with this estimation.* or "
+        "ctm.* setting (repeatable), then replay",
     )
 
 
