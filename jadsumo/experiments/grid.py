@@ -253,11 +253,10 @@ def _twin(s: Scenario) -> Scenario:
     jad = dataclasses.replace(
         JAD(), abv=j.abv, dispatch=j.dispatch, abv_depart_s=depart, enabled=False
     )
-    twin = dataclasses.replace(
-        s, ctm=CTM(), estimation=Estimation(), detectors=Detectors(), jad=jad, name=s.name
-    )
-    try:
-        return twin.replace({})  # validated: the defaults may not fit an unusual road
+    try:  # validated as it is built: the defaults may not fit an unusual road
+        return dataclasses.replace(
+            s, ctm=CTM(), estimation=Estimation(), detectors=Detectors(), jad=jad, name=s.name
+        )
     except ScenarioError:
         return s.replace({"jad.enabled": False})
 

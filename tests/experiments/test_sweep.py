@@ -20,6 +20,7 @@ from jadsumo.experiments.paper import paper_cases, resolve, sensitivity_cases
 from jadsumo.experiments.sweep import execute, summarise
 from jadsumo.rundir import MARKER, write_marker
 from jadsumo.scenario.loading import load_scenario
+from jadsumo.scenario.model_sections import CTM
 from jadsumo.scenario.schema import Scenario
 
 SHORT = ["duration_s=300.0", "demand.time_s=[0.0]", "demand.flow_veh_h=[1500.0]"]
@@ -527,3 +528,14 @@ def test_one_sweep_at_a_time_per_folder_and_stale_locks_are_taken_over(tmp_path:
     assert ex.seen == ["seed-1", "seed-2"] and ex.locked  # taken over, held while running
     assert [r["status"] for r in results] == ["done", "done"]
     assert not lock.exists()  # released
+
+
+def test_the_twin_of_a_road_the_default_ctm_does_not_fit_keeps_its_own_ctm() -> None:
+    from jadsumo.experiments.grid import _twin
+
+    s = Scenario.preset("paper-proper-da", {"road.length_m": 6000.0, "road.sag_begin_m": 4000.0,
+                        "road.sag_end_m": 4300.0, "ctm.sag_cells_from_m": 4300.0,
+                        "jad.p_jen_m": 4300.0, "jad.p_ep_m": 4600.0})  # fmt: skip
+    twin = _twin(s)  # the default ctm.sag_cells_from_m (8 900 m) lies beyond this road's exit
+    assert not twin.jad.enabled and twin.ctm.sag_cells_from_m == 4300.0
+    assert _twin(Scenario.preset("paper-proper-da")).ctm == CTM()  # a road the defaults fit
