@@ -11,11 +11,27 @@ from pathlib import Path
 import pandas as pd
 
 from jadsumo.cli.options import add_set_option
-from jadsumo.rundir import RunDataError, require_run_dir
+from jadsumo.rundir import RunDataError, require_run_dir, write_atomic
 
-__all__ = ["add_plan_error_args", "plan_error_table", "twin_of", "wide"]
+__all__ = ["COLUMNS", "add_plan_error_args", "check_csv", "plan_error_table", "twin_of", "wide"]
 
 NEEDS = ("scenario.toml", "predictions.parquet", "estimates.parquet", "parameters.parquet")
+COLUMNS = ["run", "abv", "source", "t_ep_s", "plan_error_s"]
+
+
+def check_csv(path: Path) -> None:
+    """``--csv`` may name a new file in an existing folder, or a table plan-error wrote (its
+    first line is :data:`COLUMNS`); never someone's other file."""
+    if not path.parent.is_dir():
+        raise RunDataError(f"--csv {str(path)!r}: no such directory")
+    if path.exists() or path.is_symlink():
+        try:
+            first = path.read_text("utf-8").splitlines()[:1] if path.is_file() else None
+        except (OSError, UnicodeDecodeError):
+            first = None
+        if first != [",".join(COLUMNS)]:
+            raise RunDataError(f"--csv {str(path)!r}: exists and is not a plan-error table; "
+                               "nothing was changed, name a new file")  # fmt: skip
 
 
 def add_plan_error_args(p: argparse.ArgumentParser) -> None:
@@ -57,6 +73,8 @@ def plan_error_table(args: argparse.Namespace) -> pd.DataFrame:
     from jadsumo.scenario.loading import parse_override
 
     what_if = dict(parse_override(item) for item in args.overrides)
+    if args.csv is not None:
+        check_csv(args.csv)
 
     if args.twin is not None and len(args.run_dirs) > 1:
         raise RunDataError("--twin: only with a single RUN_DIR")
@@ -69,9 +87,9 @@ def plan_error_table(args: argparse.Namespace) -> pd.DataFrame:
         rec = RunRecords.load(run, twin_of(run, args.twin))
         rec = re_estimated(rec, what_if) if what_if else rec
         parts.append(plan_error_sources(rec).assign(run=run.name))
-    table = pd.concat(parts, ignore_index=True)[["run", "abv", "source", "t_ep_s", "plan_error_s"]]
+    table = pd.concat(parts, ignore_index=True)[COLUMNS]
     if args.csv is not None:
-        table.to_csv(args.csv, index=False)
+        write_atomic(args.csv, table.to_csv(index=False).encode("utf-8"))
     return table
 
 

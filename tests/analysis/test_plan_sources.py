@@ -109,6 +109,14 @@ def test_the_command_prints_each_source_and_refuses_a_run_without_jad(
     assert main(["plan-error", str(jad_run / "twin")]) == 2
     assert "plan-error needs a JAD run" in capsys.readouterr().err
     assert main(["plan-error", str(jad_run), str(jad_run), "--twin", str(jad_run / "twin")]) == 2
+    assert main(["plan-error", str(jad_run), "--csv", str(csv)]) == 0  # its own table: replaced
+    theirs = tmp_path / "notes.csv"
+    theirs.write_text("my,own\n1,2\n", encoding="utf-8")
+    capsys.readouterr()
+    assert main(["plan-error", str(jad_run), "--csv", str(theirs)]) == 2
+    assert "exists and is not a plan-error table; nothing was changed" in capsys.readouterr().err
+    assert theirs.read_text(encoding="utf-8") == "my,own\n1,2\n"
+    assert main(["plan-error", str(jad_run), "--csv", str(tmp_path / "no" / "x.csv")]) == 2
 
 
 def test_the_results_section_gives_each_case_and_the_pooled_runs() -> None:
