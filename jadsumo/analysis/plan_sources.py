@@ -35,8 +35,10 @@ import numpy as np
 import pandas as pd
 
 from jadsumo.analysis.outcome import vehicle_crossing
+from jadsumo.control.abv_plan import AbVPlan
 from jadsumo.control.controller import shadow_through
 from jadsumo.control.forecast import InflowForecast, predict_states
+from jadsumo.control.shadow import ShadowResult
 from jadsumo.estimation.ctm import CTMGrid
 from jadsumo.estimation.periodic import PeriodicEstimation
 from jadsumo.numeric import FloatArray
@@ -233,19 +235,21 @@ def replay_predictions(
         raise ValueError("parameters='loops': the twin's loops show no sag breakdown (fd_true)")
     at = _inputs(rec, state, parameters, inflow)
     steps = math.ceil(rec.scenario.jad.horizon_s / rec.scenario.ctm.step_s)
-    period = rec.scenario.detectors.period_s
-    p_m, v_mps = float(pred["shadow_pos_m"].iloc[0]), _start_speed(rec, pred, abv)
-    rows, t_ep = [], None
-    for t_s in pred["t_s"]:
-        rho, theta, q = at(float(t_s))
+    jad = rec.scenario.jad
+
+    def walk(p0_m: float, v0_mps: float | None, t_s: float, carry_s: float) -> ShadowResult:
+        rho, theta, q = at(t_s)
         states = predict_states(rho, theta, rec.grid, q, steps)
-        res = shadow_through(states, theta, rec.scenario, rec.grid, p_m, v_mps, t_s, period)
-        if res.t_ep_s is not None or p_m < rec.scenario.jad.p_ep_m:
-            t_ep = res.t_ep_s  # as the plan: kept once the carried shadow has passed p_ep
-        rows.append((float(t_s), p_m, math.nan if t_ep is None else t_ep))
-        assert res.carried_m is not None
-        p_m, v_mps = res.carried_m, res.carried_v_mps
-    return pd.DataFrame(rows, columns=["t_s", "shadow_pos_m", "t_ep_s"])
+        return shadow_through(states, theta, rec.scenario, rec.grid, p0_m, v0_mps, t_s, carry_s)
+
+    # the controller's own plan (seeding, carrying, keeping t_ep), driven at the recorded
+    # prediction times: seeded where the run seeded it, then on the road short of p_jen
+    plan = AbVPlan(abv, float(pred["t_s"].iloc[0]))
+    seed = float(pred["shadow_pos_m"].iloc[0]), _start_speed(rec, pred, abv)
+    for k, t_s in enumerate(pred["t_s"]):
+        pos, v = seed if k == 0 else (jad.p_jst_m, None)
+        plan.update(float(t_s), pos, v, jad, rec.scenario.detectors.period_s, walk)
+    return plan.predictions_table()[["t_s", "shadow_pos_m", "t_ep_s"]]
 
 
 def plan_error_sources(rec: RunRecords) -> pd.DataFrame:
