@@ -35,23 +35,29 @@ import numpy as np
 import pandas as pd
 
 from jadsumo.analysis.outcome import vehicle_crossing
-from jadsumo.control.abv_plan import AbVPlan
+from jadsumo.control.abv_plan import AbVPlan, Walk
 from jadsumo.control.controller import shadow_through
+from jadsumo.control.count_end import plan_end_time
 from jadsumo.control.forecast import InflowForecast, predict_states
 from jadsumo.control.shadow import ShadowResult
 from jadsumo.estimation.ctm import CTMGrid
+from jadsumo.estimation.observation import LoopLayout
 from jadsumo.estimation.periodic import PeriodicEstimation
 from jadsumo.numeric import FloatArray
 from jadsumo.scenario.errors import ScenarioError
 from jadsumo.scenario.loading import load_scenario
 from jadsumo.scenario.schema import Scenario
-from jadsumo.units import veh_h_to_si
+from jadsumo.units import pct_to_fraction, veh_h_to_si
 
 __all__ = ["SOURCES", "RunRecords", "plan_error_sources", "re_estimated", "replay_predictions"]
 
 WHAT_IF_SECTIONS = ("estimation", "ctm")
 """The sections :func:`re_estimated` may change: the estimate and the CTM it runs on, not the
 traffic (the truth, the loops, the controller's law are the run's)."""
+
+WHAT_IF_FIELDS = ("jad.end_time",)
+"""Fields of other sections :func:`re_estimated` may change: how the end time is predicted
+(it does not change the dispatch, nor the traffic ahead of the AbV)."""
 
 SOURCES: dict[str, tuple[str, str, str]] = {
     "recorded": ("estimate", "estimate", "persistence"),
@@ -82,6 +88,7 @@ class RunRecords:
     twin_detectors: pd.DataFrame
     twin_trajectories: pd.DataFrame
     fd_true: dict[str, float]
+    dispatches_s: tuple[float, ...] = ()
 
     @classmethod
     def load(cls, run: Path, twin: Path) -> RunRecords:
@@ -91,6 +98,7 @@ class RunRecords:
                 raise FileNotFoundError(f"{folder}: no {name}; not a complete JAD run or twin")
         scenario = load_scenario(run / "scenario.toml")
         fd = json.loads((twin / "metrics.json").read_text("utf-8")).get("fd_true") or {}
+        own = json.loads((run / "metrics.json").read_text("utf-8"))
         return cls(
             scenario=scenario,
             grid=CTMGrid.from_scenario(scenario),
@@ -105,6 +113,7 @@ class RunRecords:
                 twin / "trajectories.parquet", columns=["t_s", "vehicle", "pos_m"]
             ),
             fd_true={k: float("nan") if v is None else float(v) for k, v in fd.items()},
+            dispatches_s=tuple(float(t) for t in own.get("abv_dispatches_s") or ()),
         )
 
 
@@ -121,9 +130,10 @@ def re_estimated(rec: RunRecords, overrides: Mapping[str, Any]) -> RunRecords:
             (the twin's truth is on the run's cells), or a bad value.
     """
     for key in overrides:
-        if key.split(".")[0] not in WHAT_IF_SECTIONS:
+        if key.split(".")[0] not in WHAT_IF_SECTIONS and key not in WHAT_IF_FIELDS:
             raise ScenarioError(
-                f"{key}: plan-error changes only the estimate ({', '.join(WHAT_IF_SECTIONS)}.*)"
+                f"{key}: plan-error changes only the estimate ({', '.join(WHAT_IF_SECTIONS)}.*) "
+                f"and {', '.join(WHAT_IF_FIELDS)}"
             )
     scenario = rec.scenario.replace(dict(overrides))
     grid = CTMGrid.from_scenario(scenario)
@@ -206,6 +216,41 @@ def _inputs(
     return at
 
 
+def _counted(
+    rec: RunRecords, abv: int, ahead: Callable[[float], tuple[FloatArray, FloatArray]]
+) -> Walk:
+    """``walk`` with its t_ep from the loops' counts (``jad.end_time = "count"``), as the
+    controller's (:func:`jadsumo.control.count_end.plan_end_time`) from the run's own loop data:
+    the AbV's rank is the entrance loop's count at its dispatch."""
+    sc, grid = rec.scenario, rec.grid
+    det = rec.detectors
+    q_table = det.pivot(index="t_s", columns="pos_m", values="flow_veh_h")
+    flow = veh_h_to_si(q_table.to_numpy(dtype=np.float64))
+    occ = pct_to_fraction(
+        det.pivot(index="t_s", columns="pos_m", values="occupancy_pct").to_numpy(dtype=np.float64)
+    )
+    cumulative = np.cumsum(flow * sc.detectors.period_s, axis=0)  # a NaN period stays NaN
+    times = q_table.index.to_numpy(dtype=np.float64)
+    layout = LoopLayout.every(grid, sc.detectors.spacing_m, sc.driver.length_m)
+    if abv > len(rec.dispatches_s):
+        raise ValueError(f"abv {abv}: no dispatch time in metrics.json (abv_dispatches_s)")
+    k0 = int(np.searchsorted(times, rec.dispatches_s[abv - 1] - 1e-9))
+    rank = float(cumulative[k0, 0])
+
+    def counted(p0_m: float, v0_mps: float | None, t_s: float, carry_s: float) -> ShadowResult:
+        states, theta = ahead(t_s)
+        res = shadow_through(states, theta, sc, grid, p0_m, v0_mps, t_s, carry_s)
+        k = int(np.searchsorted(times, t_s - 1e-9))
+        t_ep = plan_end_time(
+            states, theta, grid, t_s, p0_m, p_ep_m=sc.jad.p_ep_m,
+            boundaries=layout.boundary_index, cumulative_veh=cumulative[k], rank_veh=rank,
+            flow_vps=flow[k], occupancy=occ[k], l_eff_m=layout.l_eff_m,
+        )  # fmt: skip
+        return res if t_ep is None else dataclasses.replace(res, t_ep_s=t_ep)
+
+    return counted
+
+
 def _start_speed(rec: RunRecords, pred: pd.DataFrame, abv: int) -> float | None:
     """The speed the first prediction's shadow started with: recorded, or (a run directory
     from before ``shadow_speed_mps``) the AbV's at that time; None for the paper's shadow."""
@@ -237,10 +282,15 @@ def replay_predictions(
     steps = math.ceil(rec.scenario.jad.horizon_s / rec.scenario.ctm.step_s)
     jad = rec.scenario.jad
 
-    def walk(p0_m: float, v0_mps: float | None, t_s: float, carry_s: float) -> ShadowResult:
+    def ahead(t_s: float) -> tuple[FloatArray, FloatArray]:
         rho, theta, q = at(t_s)
-        states = predict_states(rho, theta, rec.grid, q, steps)
+        return predict_states(rho, theta, rec.grid, q, steps), theta
+
+    def shadow(p0_m: float, v0_mps: float | None, t_s: float, carry_s: float) -> ShadowResult:
+        states, theta = ahead(t_s)
         return shadow_through(states, theta, rec.scenario, rec.grid, p0_m, v0_mps, t_s, carry_s)
+
+    walk: Walk = _counted(rec, abv, ahead) if jad.end_time == "count" else shadow
 
     # the controller's own plan (seeding, carrying, keeping t_ep), driven at the recorded
     # prediction times: seeded where the run seeded it, then on the road short of p_jen

@@ -46,12 +46,15 @@ class AbVPlan:
     """The plan of the ``number``-th AbV (1-based), dispatched at ``dispatched_s``.
 
     ``vehicle`` is its SUMO id once the clock has chosen it; ``dispatch_delay_s`` the predicted
-    delay to p_ep that fired its trigger (None for a fixed dispatch).
+    delay to p_ep that fired its trigger (None for a fixed dispatch); ``rank_veh`` the
+    entrance loop's count at the dispatch, the vehicles ahead of it (trigger dispatch; the end
+    time of ``jad.end_time = "count"``).
     """
 
     number: int
     dispatched_s: float
     dispatch_delay_s: float | None = None
+    rank_veh: float | None = None
     vehicle: str | None = None
     started: bool = False
     finished: bool = False

@@ -46,6 +46,7 @@ control step (:func:`jadsumo.truth.drivers.driver_at`: ``driver.v_des_mps``, or 
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 
@@ -54,6 +55,7 @@ import pandas as pd
 
 from jadsumo.control.abv_plan import ABV_ID, AbVPlan, Prediction, Walk
 from jadsumo.control.confirm import loops_show_jam
+from jadsumo.control.count_end import counted_end_time
 from jadsumo.control.forecast import JAM_SPEED_MPS, equilibrium_speed, predict_states
 from jadsumo.control.law import Fallback, Mode, abv_acceleration
 from jadsumo.control.oracle import TwinOracle
@@ -181,7 +183,7 @@ class JADController:
             return
         if plan.vehicle is None:
             return  # dispatched: waiting for the next vehicle to enter
-        walk = self._oracle_walk(plan.vehicle) if self.jad.oracle_end else self._walk
+        walk = self._oracle_walk(plan.vehicle) if self.jad.oracle_end else self._count_walk(plan)
         warning = plan.update(t_s, abv_pos_m, abv_speed_mps, self.jad, self.period_s, walk)
         if warning is not None:
             msg = f"{warning}; fallback: {self.fallback}"
@@ -209,6 +211,23 @@ class JADController:
             self._states(), est.theta, self.scenario, self.est.grid, p0_m, v0_mps, t_s, carry_s
         )
 
+    def _count_walk(self, plan: AbVPlan) -> Walk:
+        """:meth:`_walk`, its t_ep from the loops' counts with ``jad.end_time = "count"``
+        (:mod:`jadsumo.control.count_end`; the shadow's where they give none)."""
+        if self.jad.end_time != "count" or plan.rank_veh is None:
+            return self._walk
+        rank = plan.rank_veh
+
+        def walk(p0_m: float, v0_mps: float | None, t_s: float, carry_s: float) -> ShadowResult:
+            states, theta = self._states(), self.est.estimator.theta
+            res = shadow_through(
+                states, theta, self.scenario, self.est.grid, p0_m, v0_mps, t_s, carry_s
+            )
+            t_ep = counted_end_time(self.est, states, t_s, p0_m, self.jad.p_ep_m, rank)
+            return res if t_ep is None else dataclasses.replace(res, t_ep_s=t_ep)
+
+        return walk
+
     def _oracle_walk(self, vehicle: str) -> Walk:
         """The oracle's shadow: the twin's trajectory of ``vehicle`` (:class:`TwinOracle`)."""
         oracle = self.oracle
@@ -225,7 +244,8 @@ class JADController:
         delay = self._oracle_delay(t_s) if self.jad.oracle_dispatch else self._estimate_delay(t_s)
         self.trigger_rows.append((t_s, math.nan if delay is None else delay))
         if delay is not None and delay >= self.jad.trigger_delay_s and self._loops_confirm():
-            self.plans.append(AbVPlan(len(self.plans) + 1, t_s, delay))
+            rank = float(self.est.cumulative_veh[0])  # the vehicles ahead of the next to enter
+            self.plans.append(AbVPlan(len(self.plans) + 1, t_s, delay, rank_veh=rank))
 
     def _jam_cells(self) -> slice:
         """The cells the trigger looks for a jam in: from the one holding p_jst to the one
@@ -302,7 +322,8 @@ class JADController:
         return _concat(tables, AbVPlan(0, 0.0), abv=True)
 
     def dispatch_table(self) -> pd.DataFrame:
-        """``abv, vehicle, dispatch_s, dispatch_delay_s`` of every AbV dispatched."""
+        """``abv, vehicle, dispatch_s, dispatch_delay_s, rank_veh`` of every AbV dispatched
+        (``rank_veh``: the entrance loop's count at a trigger dispatch, NaN for a fixed one)."""
         return pd.DataFrame(
             {
                 "abv": pd.Series([p.number for p in self.plans], dtype="int64"),
@@ -311,6 +332,7 @@ class JADController:
                 "dispatch_delay_s": pd.Series(
                     [_nan(p.dispatch_delay_s) for p in self.plans], dtype="float64"
                 ),
+                "rank_veh": pd.Series([_nan(p.rank_veh) for p in self.plans], dtype="float64"),
             }
         )
 

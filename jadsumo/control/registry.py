@@ -72,7 +72,8 @@ class Controller(Protocol):
 
     def dispatch_table(self) -> pd.DataFrame:
         """``abv, vehicle, dispatch_s, dispatch_delay_s`` of every AbV dispatched (the vehicle
-        None until it entered; the delay NaN where none applies), for metrics.json."""
+        None until it entered; the delay NaN where none applies), for metrics.json; optionally
+        ``rank_veh``, the vehicles ahead of it when it entered."""
         ...
 
 

@@ -176,10 +176,12 @@ def dispatch_metrics(scenario: Scenario, jad: Controller) -> dict[str, Any]:
     ``abv_vehicle`` (the first AbV's id), ``abv_dispatch_s`` (fixed: its scheduled departure;
     trigger: when the trigger fired, None if it never did), ``abv_dispatch_delay_s`` (trigger:
     the predicted delay to p_ep that fired it); and for every AbV that entered (one in single
-    mode) ``n_abvs``, ``abv_vehicles``, ``abv_dispatches_s``."""
+    mode) ``n_abvs``, ``abv_vehicles``, ``abv_dispatches_s`` and ``abv_ranks_veh`` (the
+    entrance loop's count at its trigger dispatch: the vehicles ahead of it; None if fixed)."""
     table = jad.dispatch_table()
     first = table.iloc[0] if len(table) else None
     entered = table[table["vehicle"].notna()]
+    ranks = entered["rank_veh"] if "rank_veh" in entered else pd.Series(np.nan, entered.index)
     return {
         "abv_vehicle": None if first is None or pd.isna(first["vehicle"]) else first["vehicle"],
         "abv_dispatch": scenario.jad.dispatch,
@@ -190,6 +192,7 @@ def dispatch_metrics(scenario: Scenario, jad: Controller) -> dict[str, Any]:
         "n_abvs": len(entered),
         "abv_vehicles": [str(v) for v in entered["vehicle"]],
         "abv_dispatches_s": [float(t) for t in entered["dispatch_s"]],
+        "abv_ranks_veh": [None if pd.isna(r) else float(r) for r in ranks],
     }
 
 

@@ -101,6 +101,10 @@ class JAD:
     # "bounded": the shadow accelerates no faster than the AbV's free-road IDM+ on the grade
     # (jadsumo.control.shadow_bounded); "paper": eqs. 13-15, its cell's speed at once
     shadow: Literal["bounded", "paper"] = "bounded"  # the shadow's motion model
+    # "shadow": t_ep when the shadow reaches p_ep (eq. 16); "count": when the CTM's flow at the
+    # last loop before p_ep has passed the vehicles ahead of the AbV by the loops' counts
+    # (jadsumo.control.count_end; needs dispatch = "trigger")
+    end_time: Literal["shadow", "count"] = "shadow"  # how t_ep is predicted
     twin: bool = True  # also run the no-JAD twin (for t_ep_true, outcome, delta_att)
     # "single": one AbV; "sequential": after an AbV has passed release_m, the trigger may
     # dispatch the next, up to max_abvs (jadsumo.control.controller)

@@ -172,6 +172,19 @@ def validate_sequence(s: Scenario) -> None:
         )
     if j.mode == "sequential" and j.dispatch != "trigger":
         fail("jad.mode", "sequential", "needs jad.dispatch = 'trigger' (AbVs of the stream)")
+    if j.end_time == "count" and j.dispatch != "trigger":
+        fail(
+            "jad.end_time",
+            "count",
+            "needs jad.dispatch = 'trigger' (the AbV's rank is the entrance loop's count when "
+            "it entered); 'shadow' otherwise",
+        )
+    if j.end_time == "count" and j.oracle_end:
+        fail("jad.end_time", "count", f"has no effect with jad.prediction = {j.prediction!r} "
+             "(the end time is the twin's); use 'shadow'")  # fmt: skip
+    if j.end_time == "count" and s.detectors.spacing_m > j.p_ep_m:
+        fail("jad.end_time", "count", f"needs a loop between the entrance and jad.p_ep_m = "
+             f"{j.p_ep_m:g} (detectors.spacing_m = {s.detectors.spacing_m:g})")  # fmt: skip
     if j.uses_twin_traffic and j.enabled and not j.twin:
         fail("jad.prediction", j.prediction, "needs jad.twin = true (it predicts from the twin)")
 

@@ -1,0 +1,59 @@
+"""The count end time (jad.end_time = "count") on a short real SUMO run (ci-breakdown truth,
+the trigger dispatch): the AbV's rank is the vehicles that entered before it, the offline
+replay is the controller's own prediction, and the last end time is within the issue's 5 s of
+the twin AbV's true one (the shadow's, on the same estimate, is not: it is 11.5 s early)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from jadsumo.analysis.outcome import vehicle_crossing
+from jadsumo.analysis.plan_sources import RunRecords, re_estimated, replay_predictions
+from jadsumo.experiments.run import run_scenario
+from jadsumo.scenario.loading import load_scenario
+
+pytestmark = pytest.mark.sumo
+
+COUNT = ["jad.abv=true", "jad.enabled=true", "jad.dispatch='trigger'", "jad.end_time='count'"]
+
+
+@pytest.fixture(scope="module")
+def count_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("count") / "run"
+    run_scenario(load_scenario("ci-breakdown", COUNT), out, progress=False)
+    return out
+
+
+def test_the_abvs_rank_is_the_vehicles_that_entered_before_it(count_run: Path) -> None:
+    m = json.loads((count_run / "metrics.json").read_text())
+    travel = pd.read_parquet(count_run / "travel_times.parquet").set_index("vehicle")
+    before = int((travel.depart_s < travel.loc[m["abv_vehicle"], "depart_s"]).sum())
+    (rank,) = m["abv_ranks_veh"]
+    assert before > 100 and abs(rank - before) <= 1  # the entrance loop at 10 m: one may be short
+
+
+def test_the_replay_is_the_controllers_own_count_prediction(count_run: Path) -> None:
+    rec = RunRecords.load(count_run, count_run / "twin")
+    got = replay_predictions(rec)
+    want = rec.predictions.sort_values("t_s")
+    assert len(want) >= 3
+    np.testing.assert_allclose(got["t_ep_s"], want["t_ep_s"], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(got["shadow_pos_m"], want["shadow_pos_m"], rtol=0, atol=1e-9)
+
+
+def test_the_last_count_end_time_is_the_twins_within_5_s(count_run: Path) -> None:
+    rec = RunRecords.load(count_run, count_run / "twin")
+    m = json.loads((count_run / "metrics.json").read_text())
+    true = vehicle_crossing(rec.twin_trajectories, m["abv_vehicle"], rec.scenario.jad.p_ep_m)
+    assert true is not None and m["abv_min_speed_nj_mps"] < 15.0  # there was a jam to absorb
+    counted = float(replay_predictions(rec)["t_ep_s"].iloc[-1])
+    assert abs(counted - true) <= 5.0
+    # the shadow's end time from the same estimate (what-if) misses by more
+    shadow = re_estimated(rec, {"jad.end_time": "shadow"})
+    missed = float(replay_predictions(shadow)["t_ep_s"].iloc[-1]) - true
+    assert abs(missed) > abs(counted - true) + 5.0
