@@ -46,8 +46,8 @@ def add_plan_error_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--csv", type=Path, help="also write the long table (run, abv, source, ...)")
     add_set_option(
         p,
-        "what if: make the estimate again from the run's loop data with this estimation.* or "
-        "ctm.* setting (repeatable), then replay",
+        "what if: make the estimate again from the run's loop data with this estimation.*, "
+        "ctm.* or jad.end_time setting (repeatable), then replay",
     )
 
 
