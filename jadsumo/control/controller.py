@@ -55,7 +55,7 @@ import pandas as pd
 
 from jadsumo.control.abv_plan import ABV_ID, AbVPlan, Prediction, Walk
 from jadsumo.control.confirm import loops_show_jam
-from jadsumo.control.count_end import counted_end_time
+from jadsumo.control.count_end import count_warnings, counted_end_time
 from jadsumo.control.forecast import JAM_SPEED_MPS, equilibrium_speed, predict_states
 from jadsumo.control.law import Fallback, Mode, abv_acceleration
 from jadsumo.control.oracle import TwinOracle
@@ -123,7 +123,7 @@ class JADController:
         self.plans: list[AbVPlan] = []
         if self.jad.dispatch == "fixed":  # the extra vehicle: dispatched at its departure
             self.plans.append(AbVPlan(1, self.jad.abv_depart_s, vehicle=ABV_ID))
-        self.warnings: list[str] = []
+        self.warnings: list[str] = count_warnings(scenario)
         self.trigger_rows: list[tuple[float, float]] = []  # (t, predicted delay) of each check
 
     # -- the current AbV (the last dispatched) ---------------------------------------------

@@ -38,12 +38,14 @@ from jadsumo.control.forecast import equilibrium_speed
 from jadsumo.estimation.ctm import CTMGrid, receiving, sending
 from jadsumo.estimation.periodic import PeriodicEstimation
 from jadsumo.numeric import FloatArray
+from jadsumo.scenario.schema import Scenario
 
 __all__ = [
     "HALF_VEHICLE",
     "boundary_flows",
     "count_end_time",
     "count_loop",
+    "count_warnings",
     "counted_end_time",
     "end_time_from_counts",
     "plan_end_time",
@@ -174,3 +176,23 @@ def counted_end_time(
         rank_veh=rank_veh, flow_vps=est.last_flow_vps, occupancy=est.last_occupancy,
         l_eff_m=est.layout.l_eff_m,
     )  # fmt: skip
+
+
+def count_warnings(scenario: Scenario) -> list[str]:
+    """Why the count end time of ``scenario`` may drift (its loops do not count exactly: flow
+    noise, a stuck loop); empty for the shadow's end time or exact loops. The run's
+    ``jad_warnings`` say it."""
+    if scenario.jad.end_time != "count":
+        return []
+    d, out = scenario.detectors, []
+    if d.flow_noise_sd_veh_h > 0.0:
+        out.append(
+            f"jad.end_time = 'count' with detectors.flow_noise_sd_veh_h = "
+            f"{d.flow_noise_sd_veh_h:g}: the counts drift as a random walk, and so does t_ep"
+        )
+    if d.fault == "stuck" and d.fault_loops_m:
+        out.append(
+            "jad.end_time = 'count' with detectors.fault = 'stuck': a stuck loop's repeated "
+            "counts are wrong from then on, and so is t_ep"
+        )
+    return out

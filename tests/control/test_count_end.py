@@ -13,6 +13,7 @@ from jadsumo.control.count_end import (
     boundary_flows,
     count_end_time,
     count_loop,
+    count_warnings,
     end_time_from_counts,
     plan_end_time,
 )
@@ -131,3 +132,18 @@ def test_a_count_end_time_it_cannot_use_is_refused(overrides: list[str], match: 
 def test_the_count_end_time_with_the_trigger_dispatch_is_valid() -> None:
     s = load_scenario("default", ["jad.end_time='count'", "jad.dispatch='trigger'"])
     assert s.jad.end_time == "count"
+
+
+def test_loops_that_do_not_count_exactly_are_warned_of() -> None:
+    trig = ["jad.end_time='count'", "jad.dispatch='trigger'"]
+    assert count_warnings(load_scenario("default", trig)) == []
+    assert count_warnings(load_scenario("default", ["jad.dispatch='trigger'",
+                                                    "detectors.flow_noise_sd_veh_h=150"])) == []  # fmt: skip
+    (noise,) = count_warnings(
+        load_scenario("default", [*trig, "detectors.flow_noise_sd_veh_h=150"])
+    )
+    assert "detectors.flow_noise_sd_veh_h = 150" in noise and "random walk" in noise
+    stuck = [*trig, "detectors.fault='stuck'", "detectors.fault_loops_m=[9000.0]",
+             "detectors.fault_from_s=100.0", "detectors.fault_until_s=200.0"]  # fmt: skip
+    (msg,) = count_warnings(load_scenario("default", stuck))
+    assert "detectors.fault = 'stuck'" in msg
