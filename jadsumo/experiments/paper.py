@@ -38,6 +38,10 @@ PAPER_CASES = (
     "paper-oe-da",
     "paper-oracle",
 )
+#: the DA cases again with the count end time (``jad.end_time = "count"``, docs/models.md):
+#: the toolkit's end time beside the paper's shadow, judged by the same targets
+COUNT_CASES = ("paper-proper-da-count", "paper-ue-da-count", "paper-oe-da-count")
+COUNT_OVERRIDE = "jad.end_time='count'"
 #: the seeds the named cases are reported on by default: 101–110, ten seeds no preset, test or
 #: calibration touched (the presets were tuned on seeds 1–6, the AbV departure on seed 1)
 PAPER_SEEDS = tuple(range(101, 111))
@@ -95,8 +99,10 @@ def resolve(cases: list[Case], common: tuple[str, ...] = ()) -> list[SweepCase]:
 def paper_cases() -> list[Case]:
     """The paper's baseline, its six JAD cases (Fig. 5 and Fig. 6) and the oracle's reference
     (:data:`~jadsumo.experiments.claims.ORACLE`: one AbV told the twin's true traffic, the
-    ceiling of the control design on this truth; not a case of Fig. 6)."""
-    return [Case(PAPER_BASELINE, PAPER_BASELINE), *(Case(c, c) for c in PAPER_CASES)]
+    ceiling of the control design on this truth; not a case of Fig. 6), and the DA cases with
+    the count end time (:data:`COUNT_CASES`; not in Fig. 6 either)."""
+    count = [Case(c, c.removesuffix("-count"), (COUNT_OVERRIDE,)) for c in COUNT_CASES]
+    return [Case(PAPER_BASELINE, PAPER_BASELINE), *(Case(c, c) for c in PAPER_CASES), *count]
 
 
 def sensitivity_cases(level: str = "small") -> list[Case]:

@@ -22,6 +22,7 @@ from jadsumo.experiments.estimators import estimators_markdown, score_truths, wr
 from jadsumo.experiments.executors import Result
 from jadsumo.experiments.grid import MAX_RUNS, Plan, SweepError, plan
 from jadsumo.experiments.paper import (
+    COUNT_CASES,
     PAPER_BASELINE,
     PAPER_SEEDS,
     SENSITIVITY,
@@ -241,7 +242,7 @@ def write_paper_report(
         on_grid = _over_seeds(rows[rows["rho_cr_nor_ini_veh_km"].isin(levels)])
         save_figure(sensitivity_chart(on_grid), out / "fig_sensitivity.png", 130)
     sections: tuple[str, ...] = (
-        targets_markdown(BySeed(named)),
+        targets_markdown(BySeed(named), COUNT_CASES),
         bounds_markdown(named, every),
     )
     if len(seq):

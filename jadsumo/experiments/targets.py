@@ -47,16 +47,19 @@ def _values(by: BySeed, cases: tuple[str, ...], col: str) -> list[float]:
     return [float(v) for vs in vals for v in vs if v is not None and math.isfinite(float(v))]
 
 
-def target_claims(by: BySeed) -> list[Claim]:
-    """The targets over the named cases' rows of the paper summary (:class:`BySeed`)."""
-    outcomes = [o for c in DA_CASES for o in by.get(c, "outcome")]
+def target_claims(
+    by: BySeed, da_cases: tuple[str, ...] = DA_CASES, noda: bool = True
+) -> list[Claim]:
+    """The targets over the named cases' rows of the paper summary (:class:`BySeed`): of
+    ``da_cases`` (default the paper's three DA cases), and (``noda``) the no-DA failures."""
+    outcomes = [o for c in da_cases for o in by.get(c, "outcome")]
     claims = [
         _share("With DA, `proper`", f"in ≥ {PROPER_SHARE:.0%} of (case, seed) pairs",
                [o == "proper" for o in outcomes], PROPER_SHARE,
                f"outcomes {count_outcomes(outcomes)}"),
     ]  # fmt: skip
-    att = {c: mean_interval(by.get(c, "delta_att_s")) for c in DA_CASES}
-    afc = {c: mean_interval(by.get(c, "delta_afc_ml")) for c in DA_CASES}
+    att = {c: mean_interval(by.get(c, "delta_att_s")) for c in da_cases}
+    afc = {c: mean_interval(by.get(c, "delta_afc_ml")) for c in da_cases}
     claims.append(interval_claim(
         "With DA, travel time: mean ΔATT ≥ 0 for proper, UE and OE",
         f"each case's mean ≥ 0 and lower end > {ATT_LOW_S:g} s",
@@ -68,7 +71,7 @@ def target_claims(by: BySeed) -> list[Claim]:
         all(iv.n > 0 and iv.mean > 0.0 for iv in afc.values()),
         "; ".join(f"{c}: {fmt(iv, ' ml')}" for c, iv in afc.items()),
     ))  # fmt: skip
-    plan = np.array(_values(by, DA_CASES, "plan_error_s"))
+    plan = np.array(_values(by, da_cases, "plan_error_s"))
     sd = float(plan.std(ddof=1)) if plan.size > 1 else math.nan
     mean = float(plan.mean()) if plan.size else math.nan
     claims.append(Claim(
@@ -78,14 +81,14 @@ def target_claims(by: BySeed) -> list[Claim]:
         plan.size > 1 and abs(mean) <= PLAN_MEAN_S and sd <= PLAN_SD_S,
         f"mean {mean:+.1f} s, sd {sd:.1f} s (n = {plan.size})",
     ))  # fmt: skip
-    held = _values(by, DA_CASES, "abv_held_up_s")
+    held = _values(by, da_cases, "abv_held_up_s")
     claims.append(Claim(
         "With DA, the AbV is not held up by the queue", f"≤ {HELD_UP_S:g} s in every run",
         bool(held) and max(held) <= HELD_UP_S,
         f"max {max(held, default=math.nan):.1f} s, mean "
         f"{(sum(held) / len(held)) if held else math.nan:.1f} s (n = {len(held)})",
     ))  # fmt: skip
-    for case, failure in NODA_FAILURES:
+    for case, failure in NODA_FAILURES if noda else ():
         got = by.get(case, "outcome")
         claims.append(_share(
             f"Without DA, {case.split('-')[1].upper()} fails (`{failure}`)",
@@ -95,8 +98,9 @@ def target_claims(by: BySeed) -> list[Claim]:
     return claims
 
 
-def targets_markdown(by: BySeed) -> str:
-    """The section of ``RESULTS.md``: one row per target."""
+def targets_markdown(by: BySeed, count_cases: tuple[str, ...] = ()) -> str:
+    """The section of ``RESULTS.md``: one row per target; and, if ``count_cases`` have runs,
+    the DA targets again over them (the count end time)."""
     lines = [
         "## Targets of JAD with DA on these seeds",
         "",
@@ -109,6 +113,19 @@ def targets_markdown(by: BySeed) -> str:
     ]
     for c in target_claims(by):
         lines.append(f"| {c.text} | {c.rule} | {'yes' if c.holds else '**no**'} | {c.numbers} |")
+    if any(o is not None for c in count_cases for o in by.get(c, "outcome")):
+        lines += [
+            "",
+            "The same targets of the DA cases with the count end time (`jad.end_time = "
+            '"count"`, the cases `paper-*-da-count`: the same runs but for how t_ep is '
+            "predicted, from the loops' counts instead of the shadow):",
+            "",
+            "| target | rule | met | numbers |",
+            "|---|---|---|---|",
+        ]
+        for c in target_claims(by, count_cases, noda=False):
+            met = "yes" if c.holds else "**no**"
+            lines.append(f"| {c.text} | {c.rule} | {met} | {c.numbers} |")
     return "\n".join(lines) + "\n"
 
 

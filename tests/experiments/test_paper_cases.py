@@ -5,7 +5,8 @@ chosen by the trigger among the vehicles of the stream, so ``paper-nojad`` is it
 Asserted are what the physics and the estimate give on every seed here (the replication study
 over seeds 21-30 is in docs/experiments.md): JAD with DA plans its end point within 15 s and is
 not held up by the queue, proper without DA is not early, the trigger chooses a vehicle that
-meets the jam. The 21 runs go two at a time, one process each (one libsumo simulation per
+meets the jam; with the end time from the loops' counts the plan is within 5 s and the AbV is
+not held up. The 24 runs go two at a time, one process each (one libsumo simulation per
 process).
 """
 
@@ -28,12 +29,16 @@ pytestmark = pytest.mark.sumo
 
 SEEDS = (41, 42, 43)  # chosen before looking; no preset or other test uses them
 CASES = ("proper-noda", "proper-da", "ue-noda", "ue-da", "oe-noda", "oe-da")
+#: the paper's proper case with DA again, its end time from the loops' counts
+COUNT = "proper-da-count"
 TOL = OUTCOME_TOLERANCE_S  # 30 s
 
 
 def _run(preset: str, seed: int, out: str) -> int:
     """One run in a fresh process; returns its collision count."""
     overrides = [f"seed={seed}"] + ([] if preset == "paper-nojad" else ["jad.twin=false"])
+    if preset.endswith("-count"):
+        preset, overrides = preset.removesuffix("-count"), [*overrides, "jad.end_time='count'"]
     m = run_scenario(load_scenario(preset, overrides), Path(out), progress=False)
     return int(m["collisions"]) + int(m["sumo_collisions"])
 
@@ -42,7 +47,7 @@ def _run(preset: str, seed: int, out: str) -> int:
 def cases(tmp_path_factory: pytest.TempPathFactory) -> dict[tuple[str, int], dict[str, Any]]:
     """Every case at every seed, scored against that seed's no-JAD run."""
     root = tmp_path_factory.mktemp("paper")
-    presets = ["paper-nojad", *(f"paper-{c}" for c in CASES)]
+    presets = ["paper-nojad", *(f"paper-{c}" for c in (*CASES, COUNT))]
     jobs = [(p, s, str(root / f"{p}-s{s}")) for s in SEEDS for p in presets]
     ctx = mp.get_context("spawn")
     with ProcessPoolExecutor(max_workers=2, mp_context=ctx, max_tasks_per_child=1) as pool:
@@ -51,7 +56,7 @@ def cases(tmp_path_factory: pytest.TempPathFactory) -> dict[tuple[str, int], dic
     out = {}
     for s in SEEDS:
         twin = root / f"paper-nojad-s{s}"
-        for c in CASES:
+        for c in (*CASES, COUNT):
             run = root / f"paper-{c}-s{s}"
             m = jad_metrics(load_scenario(run / "scenario.toml"), run, twin)
             m.update(json.loads((run / "metrics.json").read_text()))
@@ -109,3 +114,18 @@ def test_without_da_the_plan_is_late(
         for c in ("proper-noda", "oe-noda"):
             assert cases[(c, s)]["plan_error_s"] > 0.0, (c, s)
         assert cases[("oe-noda", s)]["outcome"] in ("over", "no-jam"), s
+
+
+def test_with_the_count_end_time_the_plan_is_within_5_s_and_the_abv_is_not_held_up(
+    cases: dict[tuple[str, int], dict[str, Any]],
+) -> None:
+    """The issue's end-point targets on each run (``jad.end_time = "count"``, the same
+    dispatch as the shadow's proper case): over the held-out seeds 151-160 its plan error was
+    +0.9 (sd 1.0) s and nothing held the AbV up, against -1.3 (sd 10.7) s and up to 5.6 s
+    with the shadow's end time."""
+    for s in SEEDS:
+        m, shadow = cases[(COUNT, s)], cases[("proper-da", s)]
+        assert m["abv_vehicle"] == shadow["abv_vehicle"], s  # the end time moves no trigger
+        assert m["outcome"] == "proper", (s, m["outcome"])
+        assert abs(m["plan_error_s"]) <= 5.0, (s, m["plan_error_s"])
+        assert m["abv_held_up_s"] <= 2.0, (s, m["abv_held_up_s"])

@@ -224,10 +224,10 @@ def test_truth_key_ignores_what_cannot_change_the_truth() -> None:
 
 def test_paper_plan_scores_every_jad_case_against_the_one_baseline() -> None:
     p = plan(resolve(paper_cases() + sensitivity_cases("small")))
-    assert len(p.cases) == 8 + 14  # the 3×1×3 grid minus the proper and UE points, ×2
+    assert len(p.cases) == 11 + 14  # the 3×1×3 grid minus the proper and UE points, ×2
     assert len(p.runs) == len(p.cases)  # no extra twin: paper-nojad is the twin
     assert set(p.twin_of.values()) == {"paper-nojad"}
-    assert len(p.twin_of) == 6 + 14  # all but the oracle, which reads its own twin
+    assert len(p.twin_of) == 9 + 14  # all but the oracle, which reads its own twin
     runs = {r.name: r.scenario for r in p.runs}
     assert all(not runs[c].jad.twin for c in p.twin_of)  # no other JAD run runs its own twin
     assert runs["paper-oracle"].jad.twin and "paper-oracle" not in p.twin_of

@@ -100,3 +100,21 @@ def test_without_da_the_papers_failure_on_80_percent_of_seeds() -> None:
 def test_the_section_is_a_well_formed_table() -> None:
     rows = [ln for ln in targets_markdown(BySeed(summary())).splitlines() if ln.startswith("|")]
     assert {ln.count("|") for ln in rows} == {5}  # four cells each: no "|" inside a cell
+
+
+def test_the_count_cases_get_the_da_targets_of_their_own() -> None:
+    count = ("paper-proper-da-count", "paper-ue-da-count", "paper-oe-da-count")
+    base = summary()
+    assert "count end time" not in targets_markdown(BySeed(base), count)  # no count runs
+    da = base[base["base_case"].str.endswith("-da")].copy()
+    da["base_case"] += "-count"
+    da.loc[da["base_case"] == "paper-oe-da-count", "abv_held_up_s"] = 2.5  # one target missed
+    by = BySeed(pd.concat([base, da], ignore_index=True))
+    got = target_claims(by, count, noda=False)
+    assert len(got) == 5 and not any("Without DA" in c.text for c in got)
+    assert [c.holds for c in got] == [True, True, True, True, False]
+    md = targets_markdown(by, count)
+    main, extra = md.split("count end time")
+    assert main.count("| yes |") == 7 and "**no**" not in main  # the paper's cases untouched
+    assert extra.count("| yes |") == 4 and extra.count("| **no** |") == 1
+    assert "max 2.5 s" in extra
