@@ -115,7 +115,7 @@ def test_paper_seeds_give_one_twin_per_seed_and_default_to_reporting_seeds() -> 
         "paper-ue-da-s3": "paper-nojad-s3",
         "paper-ue-da-s8": "paper-nojad-s8",
     }
-    assert len(p.runs) == len(p.cases) == 8 * 2 + 1  # each seed's paper-nojad is its twin
+    assert len(p.runs) == len(p.cases) == 11 * 2 + 1  # each seed's paper-nojad is its twin
     assert runs_of(p)["paper-uniform"].demand.arrivals == "uniform"
     runs = {r.name: r.scenario for r in p.runs}
     assert runs["paper-oe-noda-s8"].seed == runs["paper-nojad-s8"].seed == 8
@@ -124,7 +124,7 @@ def test_paper_seeds_give_one_twin_per_seed_and_default_to_reporting_seeds() -> 
     assert seeds == set(range(101, 111)) and not seeds & set(range(1, 7))  # no tuning seed
     sens = {c.scenario.seed for c in default.cases if not c.name.startswith("paper-")}
     assert sens == {101, 102, 103}
-    assert len(default.runs) == 8 * 10 + (14 + 17) * 3 + 1  # + paper-uniform, once
+    assert len(default.runs) == 11 * 10 + (14 + 17) * 3 + 1  # + paper-uniform, once
 
 
 BAD_GRIDS = [
@@ -358,9 +358,12 @@ def test_ctrl_c_keeps_complete_runs_and_the_sweep_resumes(tmp_path: Path) -> Non
 
 @pytest.mark.sumo
 def test_local_and_ray_give_identical_summaries_and_rerun_runs_nothing(tmp_path: Path) -> None:
-    if os.environ.get("JADSUMO_REQUIRE_RAY") != "1":
-        pytest.importorskip("ray")
-    from jadsumo.experiments.executors import RayExecutor
+    # ray_available imports Ray with its `uv run` hook off, as the executor does; a plain
+    # importorskip would import it with the hook on, and its workers then die (no ray extra)
+    from jadsumo.experiments.executors import RayExecutor, ray_available
+
+    if os.environ.get("JADSUMO_REQUIRE_RAY") != "1" and not ray_available():
+        pytest.skip("Ray is not installed (pip install 'jadsumo[ray]')")
 
     cases = expand_grid(
         {"set": SHORT, "grid": {"seed": [1, 2], "driver.T_s": [1.0, 1.3]}}, tmp_path
