@@ -489,7 +489,9 @@ def test_paper_command_end_to_end_on_a_short_truth(
     capsys.readouterr()
     stamp = (out / "paper-nojad-s1" / "metrics.json").stat().st_mtime_ns
     assert main(argv) == 0
-    assert capsys.readouterr().out.count("skipped (complete)") == 17
+    assert (
+        capsys.readouterr().out.count("skipped (complete)") == 23
+    )  # 11 cases × 2 seeds + paper-uniform
     assert (out / "paper-nojad-s1" / "metrics.json").stat().st_mtime_ns == stamp
 
 
