@@ -34,6 +34,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from jadsumo.analysis.loop_counts import LoopCounts
 from jadsumo.analysis.outcome import vehicle_crossing
 from jadsumo.control.abv_plan import AbVPlan, Walk
 from jadsumo.control.controller import shadow_through
@@ -41,15 +42,21 @@ from jadsumo.control.count_end import plan_end_time
 from jadsumo.control.forecast import InflowForecast, predict_states
 from jadsumo.control.shadow import ShadowResult
 from jadsumo.estimation.ctm import CTMGrid
-from jadsumo.estimation.observation import LoopLayout
 from jadsumo.estimation.periodic import PeriodicEstimation
 from jadsumo.numeric import FloatArray
 from jadsumo.scenario.errors import ScenarioError
 from jadsumo.scenario.loading import load_scenario
 from jadsumo.scenario.schema import Scenario
-from jadsumo.units import pct_to_fraction, veh_h_to_si
+from jadsumo.units import veh_h_to_si
 
-__all__ = ["SOURCES", "RunRecords", "plan_error_sources", "re_estimated", "replay_predictions"]
+__all__ = [
+    "SOURCES",
+    "RunRecords",
+    "plan_error_sources",
+    "predicted_states",
+    "re_estimated",
+    "replay_predictions",
+]
 
 WHAT_IF_SECTIONS = ("estimation", "ctm")
 """The sections :func:`re_estimated` may change: the estimate and the CTM it runs on, not the
@@ -223,32 +230,29 @@ def _counted(
     controller's (:func:`jadsumo.control.count_end.plan_end_time`) from the run's own loop data:
     the AbV's rank is the entrance loop's count at its dispatch."""
     sc, grid = rec.scenario, rec.grid
-    det = rec.detectors
-    q_table = det.pivot(index="t_s", columns="pos_m", values="flow_veh_h")
-    flow = veh_h_to_si(q_table.to_numpy(dtype=np.float64))
-    occ = pct_to_fraction(
-        det.pivot(index="t_s", columns="pos_m", values="occupancy_pct").to_numpy(dtype=np.float64)
-    )
-    cumulative = np.cumsum(flow * sc.detectors.period_s, axis=0)  # a NaN period stays NaN
-    times = q_table.index.to_numpy(dtype=np.float64)
-    layout = LoopLayout.every(grid, sc.detectors.spacing_m, sc.driver.length_m)
-    if abv > len(rec.dispatches_s):
-        raise ValueError(f"abv {abv}: no dispatch time in metrics.json (abv_dispatches_s)")
-    k0 = int(np.searchsorted(times, rec.dispatches_s[abv - 1] - 1e-9))
-    rank = float(cumulative[k0, 0])
+    c = LoopCounts.of(sc, grid, rec.detectors, rec.dispatches_s, abv)
 
     def counted(p0_m: float, v0_mps: float | None, t_s: float, carry_s: float) -> ShadowResult:
         states, theta = ahead(t_s)
         res = shadow_through(states, theta, sc, grid, p0_m, v0_mps, t_s, carry_s)
-        k = int(np.searchsorted(times, t_s - 1e-9))
+        k = c.period(t_s)
         t_ep = plan_end_time(
             states, theta, grid, t_s, p0_m, p_ep_m=sc.jad.p_ep_m,
-            boundaries=layout.boundary_index, cumulative_veh=cumulative[k], rank_veh=rank,
-            flow_vps=flow[k], occupancy=occ[k], l_eff_m=layout.l_eff_m,
+            boundaries=c.layout.boundary_index, cumulative_veh=c.cumulative_veh[k],
+            rank_veh=c.rank_veh, flow_vps=c.flow_vps[k], occupancy=c.occupancy[k],
+            l_eff_m=c.layout.l_eff_m,
         )  # fmt: skip
         return res if t_ep is None else dataclasses.replace(res, t_ep_s=t_ep)
 
     return counted
+
+
+def predicted_states(rec: RunRecords, t_s: float) -> tuple[FloatArray, FloatArray]:
+    """The CTM run ahead over ``jad.horizon_s`` from the run's own estimate at analysis
+    ``t_s``, and its θ: the states the controller predicted from then."""
+    rho, theta, q = _inputs(rec, "estimate", "estimate", "persistence")(t_s)
+    steps = math.ceil(rec.scenario.jad.horizon_s / rec.scenario.ctm.step_s)
+    return predict_states(rho, theta, rec.grid, q, steps), theta
 
 
 def _start_speed(rec: RunRecords, pred: pd.DataFrame, abv: int) -> float | None:

@@ -59,6 +59,7 @@ class AbVPlan:
     started: bool = False
     finished: bool = False
     t_ep: float | None = None
+    waypoints: tuple[tuple[float, float], ...] = ()
     last: ShadowResult | None = None
     predictions: list[Prediction] = field(default_factory=list)
     rows: list[tuple[float, float, float, float, str]] = field(default_factory=list)
@@ -87,13 +88,13 @@ class AbVPlan:
         self.last = res
         warning = None
         if res.t_ep_s is not None:
-            self.t_ep = res.t_ep_s
+            self.t_ep, self.waypoints = res.t_ep_s, res.waypoints
         elif shadow < jad.p_ep_m:
             warning = (
                 f"t = {t_s:g} s: the shadow of AbV {self.number} (at {shadow:.0f} m) does not "
                 f"reach p_ep = {jad.p_ep_m:g} m within the {jad.horizon_s:g} s horizon"
             )
-            self.t_ep = None
+            self.t_ep, self.waypoints = None, ()
         # else: the carried shadow has passed p_ep: keep the last t_ep
         self.predictions.append(Prediction(t_s, shadow, self.t_ep, self.number, v0))
         return warning

@@ -55,7 +55,7 @@ import pandas as pd
 
 from jadsumo.control.abv_plan import ABV_ID, AbVPlan, Prediction, Walk
 from jadsumo.control.confirm import loops_show_jam
-from jadsumo.control.count_end import count_warnings, counted_end_time
+from jadsumo.control.count_end import count_warnings, counted_end_time, counted_waypoints
 from jadsumo.control.forecast import JAM_SPEED_MPS, equilibrium_speed, predict_states
 from jadsumo.control.law import Fallback, Mode, abv_acceleration
 from jadsumo.control.oracle import TwinOracle
@@ -224,7 +224,14 @@ class JADController:
                 states, theta, self.scenario, self.est.grid, p0_m, v0_mps, t_s, carry_s
             )
             t_ep = counted_end_time(self.est, states, t_s, p0_m, self.jad.p_ep_m, rank)
-            return res if t_ep is None else dataclasses.replace(res, t_ep_s=t_ep)
+            if t_ep is None:
+                return res
+            ways = (
+                counted_waypoints(self.est, states, t_s, self.jad.p_ep_m, rank)
+                if self.jad.waypoints == "loops"
+                else ()
+            )
+            return dataclasses.replace(res, t_ep_s=t_ep, waypoints=ways)
 
         return walk
 
@@ -302,6 +309,7 @@ class JADController:
             v_des,
             active=self.started,
             fallback=self.fallback,
+            waypoints=() if self.plan is None else self.plan.waypoints,
         )
 
     def record(self, t_s: float, pos_m: float, v_mps: float, v_cmd: float, mode: str) -> None:

@@ -46,7 +46,9 @@ __all__ = [
     "count_end_time",
     "count_loop",
     "count_warnings",
+    "count_waypoints",
     "counted_end_time",
+    "counted_waypoints",
     "end_time_from_counts",
     "plan_end_time",
 ]
@@ -175,6 +177,54 @@ def counted_end_time(
         boundaries=est.layout.boundary_index, cumulative_veh=est.cumulative_veh,
         rank_veh=rank_veh, flow_vps=est.last_flow_vps, occupancy=est.last_occupancy,
         l_eff_m=est.layout.l_eff_m,
+    )  # fmt: skip
+
+
+def count_waypoints(
+    states: ArrayLike,
+    theta: ArrayLike,
+    grid: CTMGrid,
+    t_s: float,
+    *,
+    p_ep_m: float,
+    boundaries: ArrayLike,
+    cumulative_veh: ArrayLike,
+    rank_veh: float,
+) -> tuple[tuple[float, float], ...]:
+    """``(x_m, t_s)`` of every loop at or before p_ep the AbV has not passed yet (by the
+    counts): when the CTM's flux across it, in the predicted ``states`` (rows every Δt_s
+    from ``t_s``), has carried the ``rank_veh − cumulative_veh[j]`` vehicles ahead plus half
+    of the AbV's own step, the module docstring's count at each loop in turn. That is when the
+    AbV's uncontrolled self passes it; the slow-in speed reaches none earlier
+    (``jad.waypoints = "loops"``, :func:`jadsumo.control.law.slow_in_speed`), so a jam the
+    counts place upstream of p_ep (a moving one, not the sag's standing queue) bounds it too.
+    A loop with a broken count (NaN) or beyond the horizon is left out."""
+    b = np.asarray(boundaries, dtype=np.int64).reshape(-1)
+    cum = np.asarray(cumulative_veh, dtype=np.float64).reshape(-1)
+    rows = np.atleast_2d(np.asarray(states, dtype=np.float64))
+    th = np.asarray(theta, dtype=np.float64)
+    out = []
+    on = (b * grid.cell_m <= p_ep_m + 1e-9) & (b >= 1) & (b <= grid.n_cells - 1)
+    for j in np.flatnonzero(on):
+        ahead = rank_veh - float(cum[j])
+        if not (math.isfinite(ahead) and ahead >= 0.0):
+            continue  # a broken count, or the AbV is past this loop
+        flows = boundary_flows(rows[:-1], th, grid, int(b[j]))
+        due = count_end_time(flows, grid.step_s, t_s, ahead + HALF_VEHICLE)
+        if due is not None:
+            out.append((float(b[j] * grid.cell_m), due))
+    return tuple(out)
+
+
+def counted_waypoints(
+    est: PeriodicEstimation, states: ArrayLike, t_s: float, p_ep_m: float, rank_veh: float
+) -> tuple[tuple[float, float], ...]:
+    """:func:`count_waypoints` from the estimator's cumulative counts and θ (the controller's
+    with ``jad.waypoints = "loops"``)."""
+    return count_waypoints(
+        states, est.estimator.theta, est.grid, t_s, p_ep_m=p_ep_m,
+        boundaries=est.layout.boundary_index, cumulative_veh=est.cumulative_veh,
+        rank_veh=rank_veh,
     )  # fmt: skip
 
 

@@ -30,6 +30,7 @@ Units: SI throughout (m, s, m/s, m/s², veh/m, veh/s).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Literal, TypeAlias
 
 from jadsumo.scenario.model_sections import JAD
@@ -53,13 +54,25 @@ the paper always has a prediction."""
 
 
 def slow_in_speed(
-    p_abv: float, t: float, t_ep: float, p_ep: float, v_des: float, v_si_min: float
+    p_abv: float,
+    t: float,
+    t_ep: float,
+    p_ep: float,
+    v_des: float,
+    v_si_min: float,
+    waypoints: Sequence[tuple[float, float]] = (),
 ) -> float:
     """Slow-in speed v_si = min{v_des, max{v_si_min, (p_ep − p_abv)/(t_ep − t)}} [m/s] (eq. 21).
 
     If ``t_ep <= t`` (the predicted end time is now or past: the AbV is late) the result is
     ``v_des``, the limit of eq. 21 as ``t_ep − t → 0+``. An AbV at or past ``p_ep`` with
     ``t_ep > t`` gets ``v_si_min`` (cannot happen on [p_jst, p_jen] since p_jen < p_ep).
+
+    ``waypoints`` (``jad.waypoints = "loops"``): further ``(x_m, t_s)`` points the AbV is to
+    reach no earlier than ``t_s``; the speed is the least of eq. 21's quotient over (p_ep,
+    t_ep) and those ahead of it (``x > p_abv``) not yet due (``t_s > t``), so its straight
+    line passes every one of them no earlier (proposed: a moving jam upstream of p_ep). A
+    waypoint already due puts no bound: the AbV's uncontrolled self would be past it.
 
     Args:
         p_abv: AbV position [m].
@@ -73,7 +86,11 @@ def slow_in_speed(
     gap = t_ep - t
     if not gap > 0.0:
         return v_des
-    return min(v_des, max(v_si_min, (p_ep - p_abv) / gap))
+    v = (p_ep - p_abv) / gap
+    for x, due in waypoints:
+        if x > p_abv and due > t:
+            v = min(v, (x - p_abv) / (due - t))
+    return min(v_des, max(v_si_min, v))
 
 
 def jad_acceleration(
@@ -117,6 +134,7 @@ def abv_acceleration(
     *,
     active: bool = True,
     fallback: Fallback = "idm",
+    waypoints: Sequence[tuple[float, float]] = (),
 ) -> tuple[float, Mode]:
     """Acceleration of the AbV [m/s²] and what produced it (paper eq. 17).
 
@@ -137,6 +155,8 @@ def abv_acceleration(
         dt_c: Control step [s]; default ``jad.control_step_s``.
         active: Whether JAD has started.
         fallback: What to do without a prediction (:data:`Fallback`).
+        waypoints: ``(x_m, t_s)`` points to reach no earlier than ``t_s`` besides (p_ep,
+            t_ep) (:func:`slow_in_speed`); none: eq. 21 as the paper has it.
     """
     if not active or p_abv < jad.p_jst_m:
         return a_des, "free"
@@ -148,5 +168,5 @@ def abv_acceleration(
         if fallback == "hold":
             return jad_acceleration(v_abv, v_abv, a_des, jad, v_des, dt_c), "hold"
         raise ValueError(f"jad.fallback: {fallback!r}, must be one of ('idm', 'hold')")
-    v_si = slow_in_speed(p_abv, t, t_ep, jad.p_ep_m, v_des, jad.v_si_min_mps)
+    v_si = slow_in_speed(p_abv, t, t_ep, jad.p_ep_m, v_des, jad.v_si_min_mps, waypoints)
     return jad_acceleration(v_abv, v_si, a_des, jad, v_des, dt_c), "slow-in"

@@ -60,6 +60,9 @@ class ShadowResult:
         carried_v_mps: Speed at ``t0 + carry_s`` [m/s] for a shadow with a speed state
             (:mod:`jadsumo.control.shadow_bounded`); ``None`` for the paper's shadow, whose
             speed is its cell's.
+        waypoints: ``(x_m, t_s)`` points before p_ep the AbV is to reach no earlier than
+            ``t_s`` (``jad.waypoints = "loops"``,
+            :func:`jadsumo.control.count_end.count_waypoints`); empty otherwise.
     """
 
     times_s: FloatArray
@@ -67,6 +70,7 @@ class ShadowResult:
     t_ep_s: float | None
     carried_m: float | None
     carried_v_mps: float | None = None
+    waypoints: tuple[tuple[float, float], ...] = ()
 
 
 def _cell_of(p: float, grid: CTMGrid) -> int:

@@ -105,6 +105,10 @@ class JAD:
     # last loop before p_ep has passed the vehicles ahead of the AbV by the loops' counts
     # (jadsumo.control.count_end; needs dispatch = "trigger")
     end_time: Literal["shadow", "count"] = "shadow"  # how t_ep is predicted
+    # "end": the AbV steers for (p_ep, t_ep) alone (eq. 21); "loops": also reaches no loop
+    # between it and p_ep before the counts say its uncontrolled self would (a moving jam
+    # upstream of p_ep; jadsumo.control.count_end.count_waypoints; needs end_time = "count")
+    waypoints: Literal["end", "loops"] = "end"  # the points the slow-in speed steers for
     twin: bool = True  # also run the no-JAD twin (for t_ep_true, outcome, delta_att)
     # "single": one AbV; "sequential": after an AbV has passed release_m, the trigger may
     # dispatch the next, up to max_abvs (jadsumo.control.controller)

@@ -185,6 +185,9 @@ def validate_sequence(s: Scenario) -> None:
     if j.end_time == "count" and s.detectors.spacing_m > j.p_ep_m:
         fail("jad.end_time", "count", f"needs a loop between the entrance and jad.p_ep_m = "
              f"{j.p_ep_m:g} (detectors.spacing_m = {s.detectors.spacing_m:g})")  # fmt: skip
+    if j.waypoints == "loops" and j.end_time != "count":
+        fail("jad.waypoints", "loops", "needs jad.end_time = 'count' (a loop's waypoint is when "
+             "the counts say the AbV's uncontrolled self passes it); 'end' otherwise")  # fmt: skip
     if j.uses_twin_traffic and j.enabled and not j.twin:
         fail("jad.prediction", j.prediction, "needs jad.twin = true (it predicts from the twin)")
 

@@ -1,7 +1,8 @@
 """The count end time (jad.end_time = "count") on a short real SUMO run (ci-breakdown truth,
 the trigger dispatch): the AbV's rank is the vehicles that entered before it, the offline
 replay is the controller's own prediction, and the last end time is within the issue's 5 s of
-the twin AbV's true one (the shadow's, on the same estimate, is not: it is 11.5 s early)."""
+the twin AbV's true one (the shadow's, on the same estimate, is not: it is 11.5 s early);
+with the loops' waypoints (jad.waypoints = "loops") the AbV passes no loop before its waypoint."""
 
 from __future__ import annotations
 
@@ -14,6 +15,7 @@ import pytest
 
 from jadsumo.analysis.outcome import vehicle_crossing
 from jadsumo.analysis.plan_sources import RunRecords, re_estimated, replay_predictions
+from jadsumo.analysis.waypoints import waypoint_arrivals
 from jadsumo.experiments.run import run_scenario
 from jadsumo.scenario.loading import load_scenario
 
@@ -57,3 +59,25 @@ def test_the_last_count_end_time_is_the_twins_within_5_s(count_run: Path) -> Non
     shadow = re_estimated(rec, {"jad.end_time": "shadow"})
     missed = float(replay_predictions(shadow)["t_ep_s"].iloc[-1]) - true
     assert abs(missed) > abs(counted - true) + 5.0
+
+
+@pytest.fixture(scope="module")
+def loops_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("loops") / "run"
+    run_scenario(load_scenario("ci-breakdown", [*COUNT, "jad.waypoints='loops'"]), out,
+                 progress=False)  # fmt: skip
+    return out
+
+
+def test_with_the_loops_waypoints_the_abv_passes_no_loop_early(loops_run: Path) -> None:
+    """Every loop the AbV reached, it reached no earlier than the waypoint of the last
+    prediction before (within the 0.5 s that the bounded slow-in acceleration may take to
+    settle on a new speed), and on at least one loop that waypoint, not (p_ep, t_ep), was
+    what held it back (it arrived on its due time)."""
+    rec = RunRecords.load(loops_run, loops_run / "twin")
+    arrivals = waypoint_arrivals(rec)
+    assert len(arrivals) >= 10 and arrivals["x_m"].max() == 9000.0  # the count loop too
+    assert (arrivals["early_s"] <= 0.5).all(), arrivals.to_string()
+    assert (arrivals["early_s"].abs() < 0.5).any()  # a waypoint bound the speed
+    m = json.loads((loops_run / "metrics.json").read_text())
+    assert m["outcome"] == "proper" and m["abv_held_up_s"] == 0.0
