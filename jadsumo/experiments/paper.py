@@ -38,10 +38,29 @@ PAPER_CASES = (
     "paper-oe-da",
     "paper-oracle",
 )
-#: the DA cases again with the count end time (``jad.end_time = "count"``, docs/models.md):
-#: the toolkit's end time beside the paper's shadow, judged by the same targets
-COUNT_CASES = ("paper-proper-da-count", "paper-ue-da-count", "paper-oe-da-count")
-COUNT_OVERRIDE = "jad.end_time='count'"
+#: the DA cases again with the toolkit's own options (docs/models.md) beside the paper's,
+#: judged by the same targets: the case suffix -> (its overrides, what it changes). "count":
+#: the end time from the loops' counts; "clw": that, the loops' confirmation of the trigger
+#: and the loops' waypoints
+VARIANTS: dict[str, tuple[tuple[str, ...], str]] = {
+    "count": (
+        ("jad.end_time='count'",),
+        'the count end time (`jad.end_time = "count"`: t_ep from the loops\' counts instead '
+        "of the shadow)",
+    ),
+    "clw": (
+        ("jad.end_time='count'", "jad.trigger_confirm='loop'", "jad.waypoints='loops'"),
+        'the count end time, the trigger confirmed by a loop (`jad.trigger_confirm = "loop"`) '
+        'and the loops\' waypoints (`jad.waypoints = "loops"`)',
+    ),
+}
+
+
+def variant_cases(suffix: str) -> tuple[str, ...]:
+    """The three DA cases of a :data:`VARIANTS` entry: ``paper-{proper,ue,oe}-da-<suffix>``."""
+    return tuple(f"paper-{c}-da-{suffix}" for c in ("proper", "ue", "oe"))
+
+
 #: the seeds the named cases are reported on by default: 101–110, ten seeds no preset, test or
 #: calibration touched (the presets were tuned on seeds 1–6, the AbV departure on seed 1)
 PAPER_SEEDS = tuple(range(101, 111))
@@ -100,9 +119,13 @@ def paper_cases() -> list[Case]:
     """The paper's baseline, its six JAD cases (Fig. 5 and Fig. 6) and the oracle's reference
     (:data:`~jadsumo.experiments.claims.ORACLE`: one AbV told the twin's true traffic, the
     ceiling of the control design on this truth; not a case of Fig. 6), and the DA cases with
-    the count end time (:data:`COUNT_CASES`; not in Fig. 6 either)."""
-    count = [Case(c, c.removesuffix("-count"), (COUNT_OVERRIDE,)) for c in COUNT_CASES]
-    return [Case(PAPER_BASELINE, PAPER_BASELINE), *(Case(c, c) for c in PAPER_CASES), *count]
+    the toolkit's options (:data:`VARIANTS`; not in Fig. 6 either)."""
+    variants = [
+        Case(c, c.removesuffix(f"-{suffix}"), overrides)
+        for suffix, (overrides, _) in VARIANTS.items()
+        for c in variant_cases(suffix)
+    ]
+    return [Case(PAPER_BASELINE, PAPER_BASELINE), *(Case(c, c) for c in PAPER_CASES), *variants]
 
 
 def sensitivity_cases(level: str = "small") -> list[Case]:

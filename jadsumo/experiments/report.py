@@ -22,11 +22,11 @@ from jadsumo.experiments.estimators import estimators_markdown, score_truths, wr
 from jadsumo.experiments.executors import Result
 from jadsumo.experiments.grid import MAX_RUNS, Plan, SweepError, plan
 from jadsumo.experiments.paper import (
-    COUNT_CASES,
     PAPER_BASELINE,
     PAPER_SEEDS,
     SENSITIVITY,
     SENSITIVITY_SEED_COUNT,
+    VARIANTS,
     Case,
     paper_cases,
     paper_summary,
@@ -34,6 +34,7 @@ from jadsumo.experiments.paper import (
     resolve,
     results_markdown,
     sensitivity_cases,
+    variant_cases,
 )
 from jadsumo.experiments.plan_sources_section import (
     DA_CASES,
@@ -242,7 +243,7 @@ def write_paper_report(
         on_grid = _over_seeds(rows[rows["rho_cr_nor_ini_veh_km"].isin(levels)])
         save_figure(sensitivity_chart(on_grid), out / "fig_sensitivity.png", 130)
     sections: tuple[str, ...] = (
-        targets_markdown(BySeed(named), COUNT_CASES),
+        targets_markdown(BySeed(named), {k: (variant_cases(k), v[1]) for k, v in VARIANTS.items()}),
         bounds_markdown(named, every),
     )
     if len(seq):

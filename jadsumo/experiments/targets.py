@@ -21,6 +21,7 @@ A missing run counts against a share; numbers are over the runs that have them.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 
 import numpy as np
 
@@ -98,9 +99,12 @@ def target_claims(
     return claims
 
 
-def targets_markdown(by: BySeed, count_cases: tuple[str, ...] = ()) -> str:
-    """The section of ``RESULTS.md``: one row per target; and, if ``count_cases`` have runs,
-    the DA targets again over them (the count end time)."""
+def targets_markdown(
+    by: BySeed, variants: Mapping[str, tuple[tuple[str, ...], str]] | None = None
+) -> str:
+    """The section of ``RESULTS.md``: one row per target; and, for each of ``variants``
+    (a name -> its three DA cases and what they change) that has runs, the DA targets again
+    over those cases."""
     lines = [
         "## Targets of JAD with DA on these seeds",
         "",
@@ -113,17 +117,18 @@ def targets_markdown(by: BySeed, count_cases: tuple[str, ...] = ()) -> str:
     ]
     for c in target_claims(by):
         lines.append(f"| {c.text} | {c.rule} | {'yes' if c.holds else '**no**'} | {c.numbers} |")
-    if any(o is not None for c in count_cases for o in by.get(c, "outcome")):
+    for name, (cases, what) in (variants or {}).items():
+        if not any(o is not None for c in cases for o in by.get(c, "outcome")):
+            continue
         lines += [
             "",
-            "The same targets of the DA cases with the count end time (`jad.end_time = "
-            '"count"`, the cases `paper-*-da-count`: the same runs but for how t_ep is '
-            "predicted, from the loops' counts instead of the shadow):",
+            f"The same targets of the DA cases with {what}: the cases `paper-*-da-{name}`, "
+            "the paper presets' but for that:",
             "",
             "| target | rule | met | numbers |",
             "|---|---|---|---|",
         ]
-        for c in target_claims(by, count_cases, noda=False):
+        for c in target_claims(by, cases, noda=False):
             met = "yes" if c.holds else "**no**"
             lines.append(f"| {c.text} | {c.rule} | {met} | {c.numbers} |")
     return "\n".join(lines) + "\n"

@@ -206,12 +206,12 @@ def test_dry_run_lists_the_runs_and_writes_nothing(
                    "0 complete, 2 to run"]  # fmt: skip
     assert main(["paper", "--dry-run", "--out", "p"]) == 0
     last = capsys.readouterr().out.splitlines()[-1]
-    assert last == "204 runs (204 cases, 0 shared no-JAD twins) into p: 0 complete, 204 to run"
+    assert last == "234 runs (234 cases, 0 shared no-JAD twins) into p: 0 complete, 234 to run"
     # sequential JAD: 3 cases at each of the 10 seeds, the oracle with a twin of its own
     assert main(["paper", "--dry-run", "--out", "p", "--sequential"]) == 0
     listed = capsys.readouterr().out.splitlines()
     assert (
-        listed[-1] == "234 runs (234 cases, 0 shared no-JAD twins) into p: 0 complete, 234 to run"
+        listed[-1] == "264 runs (264 cases, 0 shared no-JAD twins) into p: 0 complete, 264 to run"
     )
     assert sum(x.startswith("paper-seq-") for x in listed) == 30
     assert _snapshot(tmp_path) == before

@@ -31,14 +31,21 @@ SEEDS = (41, 42, 43)  # chosen before looking; no preset or other test uses them
 CASES = ("proper-noda", "proper-da", "ue-noda", "ue-da", "oe-noda", "oe-da")
 #: the paper's proper case with DA again, its end time from the loops' counts
 COUNT = "proper-da-count"
+#: ... and also the loops' confirmation of the trigger and the loops' waypoints
+CLW = "proper-da-clw"
+VARIANTS = {
+    "-count": ["jad.end_time='count'"],
+    "-clw": ["jad.end_time='count'", "jad.trigger_confirm='loop'", "jad.waypoints='loops'"],
+}
 TOL = OUTCOME_TOLERANCE_S  # 30 s
 
 
 def _run(preset: str, seed: int, out: str) -> int:
     """One run in a fresh process; returns its collision count."""
     overrides = [f"seed={seed}"] + ([] if preset == "paper-nojad" else ["jad.twin=false"])
-    if preset.endswith("-count"):
-        preset, overrides = preset.removesuffix("-count"), [*overrides, "jad.end_time='count'"]
+    for suffix, more in VARIANTS.items():
+        if preset.endswith(suffix):
+            preset, overrides = preset.removesuffix(suffix), [*overrides, *more]
     m = run_scenario(load_scenario(preset, overrides), Path(out), progress=False)
     return int(m["collisions"]) + int(m["sumo_collisions"])
 
@@ -47,7 +54,7 @@ def _run(preset: str, seed: int, out: str) -> int:
 def cases(tmp_path_factory: pytest.TempPathFactory) -> dict[tuple[str, int], dict[str, Any]]:
     """Every case at every seed, scored against that seed's no-JAD run."""
     root = tmp_path_factory.mktemp("paper")
-    presets = ["paper-nojad", *(f"paper-{c}" for c in (*CASES, COUNT))]
+    presets = ["paper-nojad", *(f"paper-{c}" for c in (*CASES, COUNT, CLW))]
     jobs = [(p, s, str(root / f"{p}-s{s}")) for s in SEEDS for p in presets]
     ctx = mp.get_context("spawn")
     with ProcessPoolExecutor(max_workers=2, mp_context=ctx, max_tasks_per_child=1) as pool:
@@ -56,7 +63,7 @@ def cases(tmp_path_factory: pytest.TempPathFactory) -> dict[tuple[str, int], dic
     out = {}
     for s in SEEDS:
         twin = root / f"paper-nojad-s{s}"
-        for c in (*CASES, COUNT):
+        for c in (*CASES, COUNT, CLW):
             run = root / f"paper-{c}-s{s}"
             m = jad_metrics(load_scenario(run / "scenario.toml"), run, twin)
             m.update(json.loads((run / "metrics.json").read_text()))

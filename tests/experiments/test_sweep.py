@@ -115,7 +115,7 @@ def test_paper_seeds_give_one_twin_per_seed_and_default_to_reporting_seeds() -> 
         "paper-ue-da-s3": "paper-nojad-s3",
         "paper-ue-da-s8": "paper-nojad-s8",
     }
-    assert len(p.runs) == len(p.cases) == 11 * 2 + 1  # each seed's paper-nojad is its twin
+    assert len(p.runs) == len(p.cases) == 14 * 2 + 1  # each seed's paper-nojad is its twin
     assert runs_of(p)["paper-uniform"].demand.arrivals == "uniform"
     runs = {r.name: r.scenario for r in p.runs}
     assert runs["paper-oe-noda-s8"].seed == runs["paper-nojad-s8"].seed == 8
@@ -124,7 +124,7 @@ def test_paper_seeds_give_one_twin_per_seed_and_default_to_reporting_seeds() -> 
     assert seeds == set(range(101, 111)) and not seeds & set(range(1, 7))  # no tuning seed
     sens = {c.scenario.seed for c in default.cases if not c.name.startswith("paper-")}
     assert sens == {101, 102, 103}
-    assert len(default.runs) == 11 * 10 + (14 + 17) * 3 + 1  # + paper-uniform, once
+    assert len(default.runs) == 14 * 10 + (14 + 17) * 3 + 1  # + paper-uniform, once
 
 
 BAD_GRIDS = [
@@ -224,10 +224,10 @@ def test_truth_key_ignores_what_cannot_change_the_truth() -> None:
 
 def test_paper_plan_scores_every_jad_case_against_the_one_baseline() -> None:
     p = plan(resolve(paper_cases() + sensitivity_cases("small")))
-    assert len(p.cases) == 11 + 14  # the 3×1×3 grid minus the proper and UE points, ×2
+    assert len(p.cases) == 14 + 14  # the 3×1×3 grid minus the proper and UE points, ×2
     assert len(p.runs) == len(p.cases)  # no extra twin: paper-nojad is the twin
     assert set(p.twin_of.values()) == {"paper-nojad"}
-    assert len(p.twin_of) == 9 + 14  # all but the oracle, which reads its own twin
+    assert len(p.twin_of) == 12 + 14  # all but the oracle, which reads its own twin
     runs = {r.name: r.scenario for r in p.runs}
     assert all(not runs[c].jad.twin for c in p.twin_of)  # no other JAD run runs its own twin
     assert runs["paper-oracle"].jad.twin and "paper-oracle" not in p.twin_of
@@ -490,8 +490,8 @@ def test_paper_command_end_to_end_on_a_short_truth(
     stamp = (out / "paper-nojad-s1" / "metrics.json").stat().st_mtime_ns
     assert main(argv) == 0
     assert (
-        capsys.readouterr().out.count("skipped (complete)") == 23
-    )  # 11 cases × 2 seeds + paper-uniform
+        capsys.readouterr().out.count("skipped (complete)") == 29
+    )  # 14 cases × 2 seeds + paper-uniform
     assert (out / "paper-nojad-s1" / "metrics.json").stat().st_mtime_ns == stamp
 
 

@@ -9,6 +9,7 @@ import numpy as np
 import pandas as pd
 
 from jadsumo.experiments.claims import BySeed
+from jadsumo.experiments.paper import VARIANTS, variant_cases
 from jadsumo.experiments.targets import target_claims, targets_markdown
 
 SEEDS = list(range(101, 111))
@@ -102,10 +103,12 @@ def test_the_section_is_a_well_formed_table() -> None:
     assert {ln.count("|") for ln in rows} == {5}  # four cells each: no "|" inside a cell
 
 
-def test_the_count_cases_get_the_da_targets_of_their_own() -> None:
-    count = ("paper-proper-da-count", "paper-ue-da-count", "paper-oe-da-count")
+def test_each_variant_gets_the_da_targets_of_its_own() -> None:
+    variants = {k: (variant_cases(k), what) for k, (_, what) in VARIANTS.items()}
+    count = variant_cases("count")
+    assert count == ("paper-proper-da-count", "paper-ue-da-count", "paper-oe-da-count")
     base = summary()
-    assert "count end time" not in targets_markdown(BySeed(base), count)  # no count runs
+    assert "`paper-*-da-" not in targets_markdown(BySeed(base), variants)  # no variant runs
     da = base[base["base_case"].str.endswith("-da")].copy()
     da["base_case"] += "-count"
     da.loc[da["base_case"] == "paper-oe-da-count", "abv_held_up_s"] = 2.5  # one target missed
@@ -113,8 +116,10 @@ def test_the_count_cases_get_the_da_targets_of_their_own() -> None:
     got = target_claims(by, count, noda=False)
     assert len(got) == 5 and not any("Without DA" in c.text for c in got)
     assert [c.holds for c in got] == [True, True, True, True, False]
-    md = targets_markdown(by, count)
-    main, extra = md.split("count end time")
+    md = targets_markdown(by, variants)
+    assert "`paper-*-da-clw`" not in md  # that variant has no runs here
+    main, extra = md.split("`paper-*-da-count`")
+    assert "count end time" in main.splitlines()[-1]  # the variant's own heading line
     assert main.count("| yes |") == 7 and "**no**" not in main  # the paper's cases untouched
     assert extra.count("| yes |") == 4 and extra.count("| **no** |") == 1
     assert "max 2.5 s" in extra
