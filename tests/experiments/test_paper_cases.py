@@ -6,8 +6,8 @@ Asserted are what the physics and the estimate give on every seed here (the repl
 over seeds 21-30 is in docs/experiments.md): JAD with DA plans its end point within 15 s and is
 not held up by the queue, proper without DA is not early, the trigger chooses a vehicle that
 meets the jam; with the end time from the loops' counts the plan is within 5 s and the AbV is
-not held up. The 24 runs go two at a time, one process each (one libsumo simulation per
-process).
+not held up; with the loops' confirmation and waypoints as well no loop is passed early. The
+27 runs go two at a time, one process each (one libsumo simulation per process).
 """
 
 from __future__ import annotations
@@ -22,8 +22,12 @@ import pandas as pd
 import pytest
 
 from jadsumo.analysis.outcome import OUTCOME_TOLERANCE_S, jad_metrics
+from jadsumo.analysis.plan_sources import RunRecords
+from jadsumo.analysis.waypoints import waypoint_arrivals
+from jadsumo.control.confirm import loops_show_jam
 from jadsumo.experiments.run import run_scenario
 from jadsumo.scenario.loading import load_scenario
+from jadsumo.units import pct_to_fraction, veh_h_to_si
 
 pytestmark = pytest.mark.sumo
 
@@ -139,3 +143,32 @@ def test_with_the_count_end_time_the_plan_is_within_5_s_and_the_abv_is_not_held_
         assert m["outcome"] == "proper", (s, m["outcome"])
         assert abs(m["plan_error_s"]) <= 5.0, (s, m["plan_error_s"])
         assert m["abv_held_up_s"] < 5.6, (s, m["abv_held_up_s"])
+
+
+def test_with_the_loops_confirmation_and_waypoints_no_loop_is_passed_early(
+    cases: dict[tuple[str, int], dict[str, Any]],
+) -> None:
+    """``paper-proper-da-clw``: the count end time, the trigger confirmed by a loop and the
+    loops' waypoints (over the held-out seeds 181-190: 29 of 30 pairs proper). Asserted on
+    each seed: the confirmation dispatches no earlier than the trigger alone (the two runs are
+    the same traffic until then) and only when a loop shows the jam; the AbV passes no loop
+    more than 0.5 s before its waypoint; the plan is within 5 s. Seeds 41 and 43 end proper
+    and are not held up. Seed 42 ends ``under`` (held up 9.5 s, 3.0 m/s at the lowest), its
+    plan 3.9 s early: the jam stood between the loops at 7 000 and 7 500 m, and a waypoint
+    every 500 m cannot say where in between (docs/experiments.md)."""
+    outcomes = []
+    for s in SEEDS:
+        m, count = cases[(CLW, s)], cases[(COUNT, s)]
+        assert m["abv_dispatch_s"] >= count["abv_dispatch_s"], s
+        det = pd.read_parquet(m["run"] / "detectors.parquet")
+        at = det[(det["t_s"] == m["abv_dispatch_s"]) & (det["pos_m"] <= 9200.0)]
+        assert loops_show_jam(veh_h_to_si(at["flow_veh_h"].to_numpy()),
+                              pct_to_fraction(at["occupancy_pct"].to_numpy()), 4.0), s  # fmt: skip
+        rec = RunRecords.load(m["run"], m["run"].parent / f"paper-nojad-s{s}")
+        arrivals = waypoint_arrivals(rec)
+        assert len(arrivals) >= 10 and (arrivals["early_s"] <= 0.5).all(), (s, arrivals)
+        assert abs(m["plan_error_s"]) <= 5.0, (s, m["plan_error_s"])
+        outcomes.append(m["outcome"])
+        if s != 42:
+            assert m["outcome"] == "proper" and m["abv_held_up_s"] == 0.0, (s, m["outcome"])
+    assert outcomes.count("proper") >= 2, outcomes
