@@ -195,7 +195,10 @@ BAD = [
     (["paper", "--seeds", "5-1"], "--seeds '5-1': range 5-1 goes down; write 1-5"),
     (["paper", "--seeds", "1-5,3"], "--seeds '1-5,3': seed 3 appears more than once"),
     (["paper", "--seeds", "1-10000000000"], "'1-10000000000': 10000000000 seeds, at most 500"),
-    (["paper", "--seeds", "1-80"], "--seeds: the paper set would be 1214 runs (14 cases × 80 seeds"),
+    (
+        ["paper", "--seeds", "1-80"],
+        "--seeds: the paper set would be 1214 runs (14 cases × 80 seeds",
+    ),
     (["paper", "--sensitivity-seeds", "a"], "--sensitivity-seeds 'a': expected positive integers"),
     (["paper", "--sensitivity", "huge"], "argument --sensitivity: invalid choice: 'huge'"),
     (["net", "--set", "road.sag_end_m=20000"], "road.sag_end_m = 20000.0"),
