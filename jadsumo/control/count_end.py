@@ -31,7 +31,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
 from jadsumo.control.confirm import loop_speeds
 from jadsumo.control.forecast import equilibrium_speed
@@ -114,9 +114,16 @@ def end_time_from_counts(
 def count_loop(boundaries: ArrayLike, grid: CTMGrid, p_ep_m: float) -> int | None:
     """The index of the loop the end time counts at: the last one at or before p_ep, on an
     interior boundary (beyond the entrance); None if there is none."""
-    b = np.asarray(boundaries, dtype=np.int64).reshape(-1)
-    ok = np.flatnonzero((b * grid.cell_m <= p_ep_m + 1e-9) & (b >= 1) & (b <= grid.n_cells - 1))
+    ok = np.flatnonzero(_loops_up_to(boundaries, grid, p_ep_m))
     return int(ok[-1]) if ok.size else None
+
+
+def _loops_up_to(boundaries: ArrayLike, grid: CTMGrid, p_ep_m: float) -> NDArray[np.bool_]:
+    """Which loops (by their cell boundaries) stand at or before p_ep on an interior
+    boundary (beyond the entrance): the ones the counts of this module are made at."""
+    b = np.asarray(boundaries, dtype=np.int64).reshape(-1)
+    out: NDArray[np.bool_] = (b * grid.cell_m <= p_ep_m + 1e-9) & (b >= 1) & (b <= grid.n_cells - 1)
+    return out
 
 
 def plan_end_time(
@@ -204,8 +211,7 @@ def count_waypoints(
     rows = np.atleast_2d(np.asarray(states, dtype=np.float64))
     th = np.asarray(theta, dtype=np.float64)
     out = []
-    on = (b * grid.cell_m <= p_ep_m + 1e-9) & (b >= 1) & (b <= grid.n_cells - 1)
-    for j in np.flatnonzero(on):
+    for j in np.flatnonzero(_loops_up_to(b, grid, p_ep_m)):
         ahead = rank_veh - float(cum[j])
         if not (math.isfinite(ahead) and ahead >= 0.0):
             continue  # a broken count, or the AbV is past this loop
