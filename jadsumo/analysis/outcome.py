@@ -26,10 +26,10 @@ RunOutcome: TypeAlias = Literal[
 ]
 """A JAD run's ``outcome`` in ``metrics.json``: an :data:`Outcome`, or ``not-dispatched`` (a
 trigger dispatch that never fired: no AbV), ``not-engaged`` (the controller never drove the
-AbV: no slow-in step), ``no-jam`` (in the twin the same vehicle never
-met a queue: its speed between p_jst and p_ep stayed above :data:`JAM_SPEED_MPS`; nothing to
-absorb), ``none`` (the AbV did not reach p_ep in one of the two runs). Only ``proper`` is a
-success."""
+AbV: no slow-in step), ``no-jam`` (in the twin the same vehicle never met a queue: its speed
+between p_jst and p_ep stayed above :data:`JAM_SPEED_MPS`; nothing to absorb, and the AbV was
+not late by more than the tolerance: one that was is ``over``), ``none`` (the AbV did not
+reach p_ep in one of the two runs). Only ``proper`` is a success."""
 SUCCESS: tuple[RunOutcome, ...] = ("proper",)
 
 OUTCOME_TOLERANCE_S = 30.0
@@ -150,13 +150,18 @@ def run_outcome(
     twin_min_speed: float | None,
     **evidence: Any,
 ) -> RunOutcome:
-    """The :data:`RunOutcome` of a JAD run: ``not-engaged`` and ``no-jam`` first (whatever the
-    arrival), then ``none`` without both crossings, else :func:`classify_outcome` with the
-    ``evidence`` (``planned_s``, ``held_up``, ``crawled``)."""
+    """The :data:`RunOutcome` of a JAD run: ``not-engaged`` first (whatever the arrival);
+    then, if the twin's AbV met no jam, ``over`` when the AbV still arrived more than the
+    tolerance late (it slowed for a jam that was not there and left the gap of Fig. 1(c):
+    the overestimated control's failure, jam or not) and ``no-jam`` otherwise; then ``none``
+    without both crossings, else :func:`classify_outcome` with the ``evidence``
+    (``planned_s``, ``held_up``, ``crawled``; ``tolerance_s`` too)."""
     if not engaged:
         return "not-engaged"
     if twin_min_speed is None or twin_min_speed >= JAM_SPEED_MPS:
-        return "no-jam"
+        tol = float(evidence.get("tolerance_s", OUTCOME_TOLERANCE_S))
+        late = t_arr is not None and t_true is not None and t_arr - t_true > tol
+        return "over" if late else "no-jam"
     if t_true is None or t_arr is None:
         return "none"
     return classify_outcome(t_arr, t_true, **evidence)
@@ -173,7 +178,8 @@ def jad_metrics(scenario: Scenario, run: Path, twin: Path) -> dict[str, Any]:
     braked it harder than slow-in ever does (``a_si_min``; crash avoidance, eq. 18: slower
     traffic right ahead); ``controller_engaged``: whether any control step was slow-in.
 
-    ``outcome`` (:func:`run_outcome`): ``not-engaged``, ``no-jam``, or by
+    ``outcome`` (:func:`run_outcome`): ``not-engaged``, ``no-jam`` (``over`` if the AbV with
+    no jam to absorb still arrived more than the tolerance late), or by
     :func:`classify_outcome` (tolerance ``OUTCOME_TOLERANCE_S``): ``over`` if the AbV arrived
     more than the tolerance late (a gap left behind the jam); ``under`` if it ran into the jam —
     on a single lane it cannot pass the vehicles ahead, so an early AbV does not arrive early,

@@ -24,6 +24,12 @@ JAM = JAM_SPEED_MPS - 10.0  # the twin's AbV met a queue
         ({"engaged": True, "twin_min_speed": 25.2}, "no-jam"),
         ({"engaged": True, "twin_min_speed": JAM_SPEED_MPS}, "no-jam"),
         ({"engaged": True, "twin_min_speed": None}, "no-jam"),
+        # no jam, and the AbV still came 30 s + late: it slowed for a jam that was not there
+        ({"engaged": True, "twin_min_speed": 25.2, "t_arr": 1031.0}, "over"),
+        ({"engaged": True, "twin_min_speed": 25.2, "t_arr": 1030.0}, "no-jam"),  # band edge
+        ({"engaged": True, "twin_min_speed": 25.2, "t_arr": 1031.0, "tolerance_s": 40.0}, "no-jam"),
+        ({"engaged": True, "twin_min_speed": None, "t_arr": None}, "no-jam"),
+        ({"engaged": True, "twin_min_speed": 25.2, "t_arr": 950.0}, "no-jam"),  # no jam to meet
         ({"engaged": True, "twin_min_speed": JAM, "t_arr": None}, "none"),
         ({"engaged": True, "twin_min_speed": JAM}, "proper"),
         ({"engaged": True, "twin_min_speed": JAM, "t_arr": 1031.0}, "over"),
