@@ -161,7 +161,7 @@ def _run_plan(args: argparse.Namespace, plan: Plan, out: Path) -> list[dict[str,
 
 def cmd_paper(args: argparse.Namespace) -> int:
     from jadsumo.experiments.grid import MAX_RUNS
-    from jadsumo.experiments.paper import PAPER_SEEDS
+    from jadsumo.experiments.paper import PAPER_SEEDS, parse_variants
     from jadsumo.experiments.report import paper_plan, write_paper_report
     from jadsumo.experiments.seeds import parse_seeds
 
@@ -171,9 +171,9 @@ def cmd_paper(args: argparse.Namespace) -> int:
     sens_seeds = None
     if args.sensitivity_seeds is not None:
         sens_seeds = parse_seeds(args.sensitivity_seeds, MAX_RUNS, "--sensitivity-seeds")
-    p = paper_plan(
-        args.sensitivity, robustness, tuple(args.overrides), seeds, sens_seeds, args.sequential
-    )
+    variants = parse_variants(args.variants)
+    p = paper_plan(args.sensitivity, robustness, tuple(args.overrides), seeds, sens_seeds,
+                   args.sequential, variants)  # fmt: skip
     out: Path = args.out
     if args.dry_run:
         return _dry_run(p, out)

@@ -225,6 +225,14 @@ def _add_paper(sub: argparse._SubParsersAction[_Parser]) -> None:
         "and add its section to RESULTS.md (4 more runs per seed: the oracle runs its own twin)",
     )
     p.add_argument(
+        "--variants",
+        metavar="LIST",
+        default="all",
+        help="the DA cases again with the toolkit's options: a comma list of count (the end "
+        "time from the loops' counts) and clw (that, the loops' confirmation and waypoints), "
+        "all or none (default: %(default)s)",
+    )
+    p.add_argument(
         "--no-estimators",
         action="store_true",
         help="skip the estimator comparison (EKF, EnKF and the open loop re-estimating every "

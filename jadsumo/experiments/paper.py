@@ -61,6 +61,23 @@ def variant_cases(suffix: str) -> tuple[str, ...]:
     return tuple(f"paper-{c}-da-{suffix}" for c in ("proper", "ue", "oe"))
 
 
+def parse_variants(spec: str) -> tuple[str, ...]:
+    """The :data:`VARIANTS` that ``spec`` names (``jadsumo paper --variants``): a comma list of
+    their names, ``all`` or ``none``; raises :class:`SweepError` naming the allowed values."""
+    names = [n for n in spec.replace(" ", "").split(",") if n]
+    if names == ["all"]:
+        return tuple(VARIANTS)
+    if names == ["none"]:
+        return ()
+    bad = [n for n in names if n not in VARIANTS]
+    if bad or not names or len(set(names)) < len(names):
+        raise SweepError(
+            f"--variants {spec!r}: allowed: a comma list of {', '.join(VARIANTS)} (each once), "
+            "all or none"
+        )
+    return tuple(n for n in VARIANTS if n in names)  # in the table's order
+
+
 #: the seeds the named cases are reported on by default: 101–110, ten seeds no preset, test or
 #: calibration touched (the presets were tuned on seeds 1–6, the AbV departure on seed 1)
 PAPER_SEEDS = tuple(range(101, 111))
@@ -115,17 +132,18 @@ def resolve(cases: list[Case], common: tuple[str, ...] = ()) -> list[SweepCase]:
     return out
 
 
-def paper_cases() -> list[Case]:
+def paper_cases(variants: tuple[str, ...] = tuple(VARIANTS)) -> list[Case]:
     """The paper's baseline, its six JAD cases (Fig. 5 and Fig. 6) and the oracle's reference
     (:data:`~jadsumo.experiments.claims.ORACLE`: one AbV told the twin's true traffic, the
     ceiling of the control design on this truth; not a case of Fig. 6), and the DA cases with
-    the toolkit's options (:data:`VARIANTS`; not in Fig. 6 either)."""
-    variants = [
-        Case(c, c.removesuffix(f"-{suffix}"), overrides)
-        for suffix, (overrides, _) in VARIANTS.items()
+    the toolkit's options (the ``variants`` of :data:`VARIANTS`, default all; not in Fig. 6
+    either)."""
+    options = [
+        Case(c, c.removesuffix(f"-{suffix}"), VARIANTS[suffix][0])
+        for suffix in variants
         for c in variant_cases(suffix)
     ]
-    return [Case(PAPER_BASELINE, PAPER_BASELINE), *(Case(c, c) for c in PAPER_CASES), *variants]
+    return [Case(PAPER_BASELINE, PAPER_BASELINE), *(Case(c, c) for c in PAPER_CASES), *options]
 
 
 def sensitivity_cases(level: str = "small") -> list[Case]:

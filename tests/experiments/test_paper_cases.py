@@ -120,11 +120,12 @@ def test_without_da_the_plan_is_late(
     """Without DA the open loop's sag capacity (18 veh/km x 27 m/s = 1 750 veh/h; OE: 15 x 24
     = 1 296 veh/h) is below this truth's queue discharge (~1 960 veh/h), so its predicted jam
     lasts too long: the plan is late (seeds 21-30: +44 s mean for proper, +171 s for OE), and OE
-    never ends proper."""
+    ends ``over`` (more than 30 s late; also when its twin met no jam: it slowed for a jam that
+    was not there)."""
     for s in SEEDS:
         for c in ("proper-noda", "oe-noda"):
             assert cases[(c, s)]["plan_error_s"] > 0.0, (c, s)
-        assert cases[("oe-noda", s)]["outcome"] in ("over", "no-jam"), s
+        assert cases[("oe-noda", s)]["outcome"] == "over", s  # late, jam or no jam
 
 
 def test_with_the_count_end_time_the_plan_is_within_5_s_and_the_abv_is_not_held_up(

@@ -127,6 +127,26 @@ def test_paper_seeds_give_one_twin_per_seed_and_default_to_reporting_seeds() -> 
     assert len(default.runs) == 14 * 10 + (14 + 17) * 3 + 1  # + paper-uniform, once
 
 
+def test_paper_variants_choose_which_option_cases_run() -> None:
+    from jadsumo.experiments.paper import parse_variants
+    from jadsumo.experiments.report import paper_plan
+
+    assert parse_variants("all") == ("count", "clw") and parse_variants("none") == ()
+    assert parse_variants("clw, count") == ("count", "clw")  # the table's order
+    bases = {c.base_case for c in paper_plan("none", False, (), (3,), variants=("clw",)).cases}
+    assert {b for b in bases if b and b.endswith("-clw")} == {
+        "paper-proper-da-clw", "paper-ue-da-clw", "paper-oe-da-clw"
+    }  # fmt: skip
+    assert not any(b and b.endswith("-count") for b in bases)
+    p = paper_plan("none", False, (), (3,), variants=())
+    assert len(p.runs) == 8 + 1  # the baseline, six cases, the oracle and paper-uniform
+    clw = runs_of(paper_plan("none", False, (), (3,)))["paper-oe-da-clw-s3"]
+    assert (clw.jad.end_time, clw.jad.trigger_confirm, clw.jad.waypoints) == (
+        "count", "loop", "loops"
+    )  # fmt: skip
+    assert clw.ctm == load_scenario("paper-oe-da").ctm  # OE's initial parameters
+
+
 BAD_GRIDS = [
     ('[grid]\n"ctm.v_fr" = [1.0]\n', "ctm.v_fr: unknown field; allowed in [ctm]"),
     ('[grid]\n"nosuch.key" = [1.0]\n', "nosuch.key: unknown field; sections are"),
@@ -178,6 +198,9 @@ def test_bad_grid_is_one_clear_line_exit_2_nothing_written(
         (["paper", "--sensitivity", "huge"], "argument --sensitivity: invalid choice: 'huge'"),
         (["paper", "--set", "ctm.v_fr_mps=99.0"], "case 'paper-nojad-s101': ctm.v_fr_mps = 99.0"),
         (["paper", "--jobs", "-1"], "--jobs -1: must be >= 1"),
+        (["paper", "--variants", "clw,nope"], "--variants 'clw,nope': allowed: a comma list of"),
+        (["paper", "--variants", "clw,clw"], "count, clw (each once), all or none"),
+        (["paper", "--variants", ""], "--variants '': allowed"),
     ],
 )
 def test_bad_sweep_and_paper_options(
@@ -420,7 +443,7 @@ PAPER_SHORT = ["duration_s=2700.0", "driver.step_s=0.1",
                "demand.flow_veh_h=[1200.0, 1200.0, 2200.0, 2200.0, 1000.0, 1000.0]"]  # fmt: skip
 
 
-def check_paper_dir(out: Path, seeds: tuple[int, ...]) -> None:
+def check_paper_dir(out: Path, seeds: tuple[int, ...], variants: tuple[str, ...] = ()) -> None:
     """What `jadsumo paper --seeds` wrote into ``out``: every case at every seed scored against
     that seed's twin, the per-seed table and the means in RESULTS.md from the runs' own
     metrics, and the figures."""
@@ -430,7 +453,7 @@ def check_paper_dir(out: Path, seeds: tuple[int, ...]) -> None:
     from jadsumo.experiments.plan_sources_section import DA_CASES
 
     summary = pd.read_csv(out / "summary.csv")
-    cases = [c.name for c in paper_cases()[1:]]
+    cases = [c.name for c in paper_cases(variants)[1:]]
     assert sorted(summary["case"]) == sorted(f"{c}-s{s}" for c in cases for s in seeds)
     assert sorted(set(summary["base_case"])) == sorted(cases)
     shared = summary["base_case"] != "paper-oracle"  # the oracle's twin is in its run
@@ -479,19 +502,21 @@ def test_paper_command_end_to_end_on_a_short_truth(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     """`jadsumo paper --seeds 1-2` on the ci-breakdown truth (every case shortened the same
-    way): each seed with its own twin, the summary, the figures and RESULTS.md are written; a
-    re-run runs nothing."""
+    way; without the option variants, whose cases are the same code path as the DA cases and
+    have their own tests): each seed with its own twin, the summary, the figures and
+    RESULTS.md are written; a re-run runs nothing."""
     out = tmp_path / "paper"
     argv = ["paper", "--out", str(out), "--seeds", "1-2", "--sensitivity", "none",
-            "--no-robustness", "--no-progress", *(a for s in PAPER_SHORT for a in ("--set", s))]  # fmt: skip
+            "--no-robustness", "--no-progress", "--variants", "none",
+            *(a for s in PAPER_SHORT for a in ("--set", s))]  # fmt: skip
     assert main(argv) == 0
-    check_paper_dir(out, (1, 2))
+    check_paper_dir(out, (1, 2), variants=())
     capsys.readouterr()
     stamp = (out / "paper-nojad-s1" / "metrics.json").stat().st_mtime_ns
     assert main(argv) == 0
     assert (
-        capsys.readouterr().out.count("skipped (complete)") == 29
-    )  # 14 cases × 2 seeds + paper-uniform
+        capsys.readouterr().out.count("skipped (complete)") == 17
+    )  # 8 cases × 2 seeds + paper-uniform
     assert (out / "paper-nojad-s1" / "metrics.json").stat().st_mtime_ns == stamp
 
 
