@@ -213,7 +213,9 @@ def execute(p: Plan, out_dir: Path, executor: Executor, progress: bool = True) -
 
 def summarise(out_dir: Path, p: Plan, results: list[Result] | None = None) -> pd.DataFrame:
     """One row per case: its name, ``base_case`` (the case it replicates at its seed, else its
-    own name), ``seed``, grid values, status, metrics and (JAD cases) the scored outcome."""
+    own name), ``seed``, grid values, status, metrics (with ``sag_discharge_veh_h``, the
+    queue discharge its loops show downstream of the sag) and (JAD cases) the scored
+    outcome."""
     from jadsumo.analysis.outcome import jad_metrics
 
     status = {r["case"]: r for r in results or []}
@@ -237,6 +239,8 @@ def summarise(out_dir: Path, p: Plan, results: list[Result] | None = None) -> pd
         if complete:
             m = json.loads((run / "metrics.json").read_text())
             row.update({k: m.get(k) for k in SUMMARY_METRICS})
+            # the queue discharge the run's loops show downstream of the sag (None: no breakdown)
+            row["sag_discharge_veh_h"] = (m.get("fd_true") or {}).get("sag_discharge_veh_h")
             twin = p.twin_of.get(c.name)
             if twin is not None and _complete(out_dir / twin):
                 j = jad_metrics(c.scenario, run, out_dir / twin)
