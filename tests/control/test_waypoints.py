@@ -157,3 +157,26 @@ def test_the_loops_waypoints_with_the_count_end_time_are_valid() -> None:
         "default", ["jad.waypoints='loops'", "jad.end_time='count'", "jad.dispatch='trigger'"]
     )
     assert s.jad.waypoints == "loops" and Scenario().jad.waypoints == "end"
+
+
+def test_the_diagnostic_cell_waypoints_agree_with_the_loops_and_add_the_vehicles_between() -> None:
+    """``tools/cell_waypoints.py`` (docs/experiments.md, "Held up by a jam between loops"):
+    at a loop its waypoint is the controller's; at a boundary between loops the vehicles
+    ahead gain the estimate's vehicles past the loop, ρ·Δx a cell, at free flow q/v_fr."""
+    from tools.cell_waypoints import cell_waypoints
+
+    q, rank = 0.4, 400.0
+    cum = np.full(LOOPS.size, 300.0) - np.arange(LOOPS.size) * 10.0
+    states = _free(q)
+    loops = dict(count_waypoints(states, THETA, GRID, 1000.0, p_ep_m=9200.0, boundaries=LOOPS,
+                                 cumulative_veh=cum, rank_veh=rank))  # fmt: skip
+    cells = cell_waypoints(states, THETA, GRID, 1000.0, 9200.0, [int(b) for b in LOOPS], cum,
+                           rank, 1950.0)  # fmt: skip
+    assert [x for x, _, _ in cells] == [100.0 * b for b in range(20, 93)]  # 2 000 to 9 200 m
+    per_cell = q / THETA[0] * GRID.cell_m  # vehicles in one free-flow cell
+    for x, due, at_loop in cells:
+        assert at_loop == (x % 500.0 == 0.0)
+        if at_loop:
+            assert due == pytest.approx(loops[x], rel=1e-12)
+        ahead = rank - cum[int(x // 500)] + (x % 500.0) / GRID.cell_m * per_cell
+        assert due == pytest.approx(1000.0 + (ahead + HALF_VEHICLE) / q, rel=1e-9)
