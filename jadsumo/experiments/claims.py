@@ -104,16 +104,44 @@ def count_outcomes(values: list[Any]) -> str:
     return ", ".join(f"{k} {n}" for k, n in sorted(tally.items(), key=lambda kv: -kv[1]))
 
 
-def _outcome_claim(by: BySeed, text: str, case: str, want: str, extra: str, col: str) -> Claim:
+def _outcome_claim(
+    by: BySeed, text: str, case: str, want: str, extra: str, col: str, why: str = ""
+) -> Claim:
     outcomes = by.get(case, "outcome")
     flags = [o == want for o in outcomes]
     iv = mean_interval(by.get(case, col))
-    return share_claim(text, flags, f"outcomes {count_outcomes(outcomes)}; {extra} {fmt(iv)}")
+    return share_claim(text, flags, f"outcomes {count_outcomes(outcomes)}; {extra} {fmt(iv)}{why}")
 
 
 def fmt(iv: Interval, unit: str = " s") -> str:
     """An interval for a table cell (:func:`format_interval`, seconds by default)."""
     return format_interval(iv, unit)
+
+
+#: the no-JAD runs every seed's cases are scored against
+TWIN_CASE = "paper-nojad"
+
+
+def _finite_values(by: BySeed, case: str, col: str) -> list[float]:
+    return [float(v) for v in by.get(case, col) if v is not None and math.isfinite(float(v))]
+
+
+def capacity_against_discharge(by: BySeed, case: str) -> str:
+    """Why the open loop's plan is early or late: its sag capacity v_fr,ini·ρ_cr,sag,ini
+    against the queue discharge the twins' loops showed (their ``sag_discharge_veh_h``); a
+    capacity above the discharge predicts a jam that ends too soon (``under``), below it one
+    that lasts too long (``over``). Empty without the numbers."""
+    v = _finite_values(by, case, "v_fr_ini_mps")
+    rho = _finite_values(by, case, "rho_cr_sag_ini_veh_km")
+    q = _finite_values(by, TWIN_CASE, "sag_discharge_veh_h")
+    if not (v and rho and q):
+        return ""
+    cap = v[0] * rho[0] * 3.6  # m/s × veh/km → veh/h
+    iv = mean_interval(q)
+    return (
+        f"; its sag capacity v_fr,ini·ρ_cr,sag,ini = {cap:.0f} veh/h against the twins' queue "
+        f"discharge {format_interval(iv, ' veh/h', 0)}"
+    )
 
 
 def paper_claims(named: pd.DataFrame) -> list[Claim]:
@@ -131,9 +159,11 @@ def paper_claims(named: pd.DataFrame) -> list[Claim]:
     claims = [
         _outcome_claim(by, "Without DA, the UE case fails by running into the jam "
                        "(underestimated control)", "paper-ue-noda", "under",
-                       "plan error", "plan_error_s"),
+                       "plan error", "plan_error_s",
+                       capacity_against_discharge(by, "paper-ue-noda")),
         _outcome_claim(by, "Without DA, the OE case fails by arriving late (overestimated "
-                       "control)", "paper-oe-noda", "over", "arrival error", "arrival_error_s"),
+                       "control)", "paper-oe-noda", "over", "arrival error", "arrival_error_s",
+                       capacity_against_discharge(by, "paper-oe-noda")),
         share_claim("With DA, UE and OE both end proper", ue_oe,
                     f"UE with DA: {count_outcomes(by.get('paper-ue-da', 'outcome'))}; OE with "
                     f"DA: {count_outcomes(by.get('paper-oe-da', 'outcome'))}"),

@@ -25,8 +25,15 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from jadsumo.analysis.replication import format_interval, mean_interval
-from jadsumo.experiments.claims import BySeed, Claim, count_outcomes, fmt, interval_claim
+from jadsumo.analysis.replication import mean_interval
+from jadsumo.experiments.claims import (
+    BySeed,
+    Claim,
+    capacity_against_discharge,
+    count_outcomes,
+    fmt,
+    interval_claim,
+)
 
 DA_CASES = ("paper-proper-da", "paper-ue-da", "paper-oe-da")
 PROPER_SHARE = 0.95
@@ -36,8 +43,6 @@ HELD_UP_S = 2.0
 FAIL_SHARE = 0.8
 #: the no-DA cases and the failure the paper reports for each
 NODA_FAILURES = (("paper-ue-noda", "under"), ("paper-oe-noda", "over"))
-#: the no-JAD runs every seed's cases are scored against
-TWIN_CASE = "paper-nojad"
 
 
 def _share(text: str, rule: str, flags: list[bool], need: float, numbers: str) -> Claim:
@@ -96,27 +101,9 @@ def target_claims(
         claims.append(_share(
             f"Without DA, {case.split('-')[1].upper()} fails (`{failure}`)",
             f"on ≥ {FAIL_SHARE:.0%} of seeds", [o == failure for o in got], FAIL_SHARE,
-            f"outcomes {count_outcomes(got)}" + _capacity_against_discharge(by, case),
+            f"outcomes {count_outcomes(got)}" + capacity_against_discharge(by, case),
         ))  # fmt: skip
     return claims
-
-
-def _capacity_against_discharge(by: BySeed, case: str) -> str:
-    """Why the open loop's plan is early or late: its sag capacity v_fr,ini·ρ_cr,sag,ini
-    against the queue discharge the twins' loops showed (their ``sag_discharge_veh_h``); a
-    capacity above the discharge predicts a jam that ends too soon (``under``), below it one
-    that lasts too long (``over``). Empty without the numbers."""
-    v = _values(by, (case,), "v_fr_ini_mps")
-    rho = _values(by, (case,), "rho_cr_sag_ini_veh_km")
-    q = _values(by, (TWIN_CASE,), "sag_discharge_veh_h")
-    if not (v and rho and q):
-        return ""
-    cap = v[0] * rho[0] * 3.6  # m/s × veh/km → veh/h
-    iv = mean_interval(q)
-    return (
-        f"; its sag capacity v_fr,ini·ρ_cr,sag,ini = {cap:.0f} veh/h against the twins' queue "
-        f"discharge {format_interval(iv, ' veh/h', 0)}"
-    )
 
 
 def targets_markdown(

@@ -196,3 +196,23 @@ def test_the_bounds_section_reads_the_twins_the_uniform_run_and_the_oracle() -> 
     md = bounds_markdown(summary(seeds), pd.concat([twins, unfinished], ignore_index=True))
     assert "(no breakdown) |" not in md and "(oracle) |" not in md
     assert "| the no-JAD twins | +400.0" in md
+
+
+def test_the_no_da_claims_say_the_priors_capacity_against_the_twins_discharge() -> None:
+    """The paper's UE and OE failures without DA follow from the open loop's sag capacity
+    against this truth's queue discharge; the rows say both."""
+    seeds = [101, 102, 103]
+    s = summary(seeds)
+    for case, v, rho in (("ue-noda", 30.0, 18.0), ("oe-noda", 24.0, 15.0)):
+        at = s["base_case"] == f"paper-{case}"
+        s.loc[at, "v_fr_ini_mps"], s.loc[at, "rho_cr_sag_ini_veh_km"] = v, rho
+    twins = pd.DataFrame({"case": [f"paper-nojad-s{k}" for k in seeds], "base_case": "paper-nojad",
+                          "seed": seeds, "sag_discharge_veh_h": [1940.0, 1950.0, 1960.0]})  # fmt: skip
+    claims = paper_claims(pd.concat([s, twins], ignore_index=True))
+    ue = by_text(claims, "Without DA, the UE case").numbers
+    assert ue.endswith(
+        "; its sag capacity v_fr,ini·ρ_cr,sag,ini = 1944 veh/h against the twins' queue "
+        f"discharge +1950 veh/h [{1950 - 24.8:+.0f}, {1950 + 24.8:+.0f}] (n = 3)"
+    ), ue  # t(0.975, 2)·10/√3 = 24.8
+    assert "= 1296 veh/h" in by_text(claims, "Without DA, the OE case").numbers
+    assert "veh/h" not in by_text(paper_claims(summary(seeds)), "Without DA, the UE").numbers
