@@ -29,7 +29,7 @@ EXAMPLES: dict[str, list[tuple[str, str]]] = {
         ("jadsumo paper --dry-run", "list the paper set's runs, write nothing"),
         (
             "jadsumo paper --jobs 2",
-            "the whole set into runs/paper/ (234 runs at the paper step: ~70 min on 2 idle cores)",
+            "the whole set into runs/paper/ (234 runs at the paper step: ~60 min on 2 idle cores)",
         ),
         (
             "jadsumo paper --sensitivity none --no-robustness --variants none",
