@@ -118,22 +118,18 @@ def fmt(iv: Interval, unit: str = " s") -> str:
     return format_interval(iv, unit)
 
 
-#: the no-JAD runs every seed's cases are scored against
-TWIN_CASE = "paper-nojad"
-
-
 def _finite_values(by: BySeed, case: str, col: str) -> list[float]:
     return [float(v) for v in by.get(case, col) if v is not None and math.isfinite(float(v))]
 
 
 def capacity_against_discharge(by: BySeed, case: str) -> str:
     """Why the open loop's plan is early or late: its sag capacity v_fr,ini·ρ_cr,sag,ini
-    against the queue discharge the twins' loops showed (their ``sag_discharge_veh_h``); a
+    against the queue discharge the twins' loops showed (``twin_sag_discharge_veh_h``); a
     capacity above the discharge predicts a jam that ends too soon (``under``), below it one
     that lasts too long (``over``). Empty without the numbers."""
     v = _finite_values(by, case, "v_fr_ini_mps")
     rho = _finite_values(by, case, "rho_cr_sag_ini_veh_km")
-    q = _finite_values(by, TWIN_CASE, "sag_discharge_veh_h")
+    q = _finite_values(by, case, "twin_sag_discharge_veh_h")
     if not (v and rho and q):
         return ""
     cap = v[0] * rho[0] * 3.6  # m/s × veh/km → veh/h

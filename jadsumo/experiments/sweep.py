@@ -215,7 +215,7 @@ def summarise(out_dir: Path, p: Plan, results: list[Result] | None = None) -> pd
     """One row per case: its name, ``base_case`` (the case it replicates at its seed, else its
     own name), ``seed``, grid values, status, metrics (with ``sag_discharge_veh_h``, the
     queue discharge its loops show downstream of the sag) and (JAD cases) the scored
-    outcome."""
+    outcome and ``twin_sag_discharge_veh_h``, the twin's."""
     from jadsumo.analysis.outcome import jad_metrics
 
     status = {r["case"]: r for r in results or []}
@@ -245,6 +245,8 @@ def summarise(out_dir: Path, p: Plan, results: list[Result] | None = None) -> pd
             if twin is not None and _complete(out_dir / twin):
                 j = jad_metrics(c.scenario, run, out_dir / twin)
                 row.update({k: j.get(k) for k in JAD_METRICS})
+                fd = json.loads((out_dir / twin / "metrics.json").read_text()).get("fd_true")
+                row["twin_sag_discharge_veh_h"] = (fd or {}).get("sag_discharge_veh_h")
             elif c.scenario.jad.enabled:  # scored against its own twin (the oracle's)
                 row.update({k: m.get(k) for k in JAD_METRICS})
         rows.append(row)

@@ -206,9 +206,8 @@ def test_the_no_da_claims_say_the_priors_capacity_against_the_twins_discharge() 
     for case, v, rho in (("ue-noda", 30.0, 18.0), ("oe-noda", 24.0, 15.0)):
         at = s["base_case"] == f"paper-{case}"
         s.loc[at, "v_fr_ini_mps"], s.loc[at, "rho_cr_sag_ini_veh_km"] = v, rho
-    twins = pd.DataFrame({"case": [f"paper-nojad-s{k}" for k in seeds], "base_case": "paper-nojad",
-                          "seed": seeds, "sag_discharge_veh_h": [1940.0, 1950.0, 1960.0]})  # fmt: skip
-    claims = paper_claims(pd.concat([s, twins], ignore_index=True))
+        s.loc[at, "twin_sag_discharge_veh_h"] = [1940.0, 1950.0, 1960.0]  # each seed's twin
+    claims = paper_claims(s)
     ue = by_text(claims, "Without DA, the UE case").numbers
     assert ue.endswith(
         "; its sag capacity v_fr,ini·ρ_cr,sag,ini = 1944 veh/h against the twins' queue "

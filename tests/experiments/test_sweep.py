@@ -478,6 +478,10 @@ def check_paper_dir(out: Path, seeds: tuple[int, ...], variants: tuple[str, ...]
         assert j["outcome"] == row.outcome  # scored against this seed's own twin
         assert f"{j['delta_att_s']:.2f}" in cells and f"{j['plan_error_s']:.2f}" in cells, line
         assert m["collisions"] == 0
+        if row.base_case != "paper-oracle":  # the twin's queue discharge, beside the case's
+            fd = json.loads((out / row.twin / "metrics.json").read_text())["fd_true"]
+            assert row.twin_sag_discharge_veh_h == pytest.approx(fd["sag_discharge_veh_h"])
+            assert 1000.0 < row.twin_sag_discharge_veh_h < 2500.0  # the ci truth breaks down
     for case in cases:
         att = summary[summary["base_case"] == case].sort_values("seed")["delta_att_s"]
         line = next(ln for ln in text.splitlines() if ln.startswith(f"| {case} | ")

@@ -130,14 +130,11 @@ def test_the_no_da_failures_name_the_priors_capacity_against_the_measured_discha
     discharge the twins' loops showed: the row says both (and nothing without the numbers)."""
     base = summary()
     assert "veh/h" not in by_start("Without DA, UE fails").numbers  # no discharge column
-    twins = pd.DataFrame(
-        {"base_case": "paper-nojad", "seed": SEEDS, "sag_discharge_veh_h": 1900.0 + np.arange(10)}
-    )
-    ue = base["base_case"] == "paper-ue-noda"
-    base.loc[ue, "v_fr_ini_mps"], base.loc[ue, "rho_cr_sag_ini_veh_km"] = 30.0, 18.0
-    oe = base["base_case"] == "paper-oe-noda"
-    base.loc[oe, "v_fr_ini_mps"], base.loc[oe, "rho_cr_sag_ini_veh_km"] = 24.0, 15.0
-    got = {c.text: c for c in target_claims(BySeed(pd.concat([base, twins])))}
+    for case, v, rho in (("ue-noda", 30.0, 18.0), ("oe-noda", 24.0, 15.0)):
+        at = base["base_case"] == f"paper-{case}"
+        base.loc[at, "v_fr_ini_mps"], base.loc[at, "rho_cr_sag_ini_veh_km"] = v, rho
+        base.loc[at, "twin_sag_discharge_veh_h"] = 1900.0 + np.arange(10)  # seeds in order
+    got = {c.text: c for c in target_claims(BySeed(base))}
     ue_row = got["Without DA, UE fails (`under`)"].numbers
     assert "sag capacity v_fr,ini·ρ_cr,sag,ini = 1944 veh/h" in ue_row, ue_row  # 30 × 18 × 3.6
     assert "queue discharge +1904 veh/h [+1902, +1907] (n = 10)" in ue_row, ue_row
