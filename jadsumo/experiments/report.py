@@ -17,12 +17,13 @@ from jadsumo.analysis.plots import (
     time_space_diagram,
 )
 from jadsumo.experiments.bounds import BOUND, bounds_markdown
-from jadsumo.experiments.claims import BySeed
+from jadsumo.experiments.claims import ORACLE, BySeed
 from jadsumo.experiments.estimators import estimators_markdown, score_truths, write_comparison
 from jadsumo.experiments.executors import Result
 from jadsumo.experiments.grid import MAX_RUNS, Plan, SweepError, plan
 from jadsumo.experiments.paper import (
     PAPER_BASELINE,
+    PAPER_CASES,
     PAPER_SEEDS,
     SENSITIVITY,
     SENSITIVITY_SEED_COUNT,
@@ -169,6 +170,19 @@ def _jad_and_twin(out: Path, p: Plan, seq: pd.DataFrame) -> None:
         save_figure(fig, out / f"fig_{row.base_case}.png", 110)
 
 
+def sensitivity_rows(
+    sens: pd.DataFrame, named: pd.DataFrame, rho_cr_nor_levels: tuple[float, ...]
+) -> pd.DataFrame:
+    """The rows of the sensitivity chart: the grid's points (``sens``) and the paper's six JAD
+    cases that are points of it (proper and UE), at the grid's seeds and ``ρ_cr,nor`` levels.
+    The baseline, the oracle and the option variants share the proper point's initial
+    parameters but are not points of the grid (drawn there, they would overprint it)."""
+    six = [c for c in PAPER_CASES if c != ORACLE]
+    cases = named[named["base_case"].isin(six) & named["seed"].isin(set(sens["seed"]))]
+    rows = pd.concat([sens, cases])
+    return rows[rows["rho_cr_nor_ini_veh_km"].isin(rho_cr_nor_levels)]
+
+
 def _over_seeds(rows: pd.DataFrame) -> pd.DataFrame:
     """One row per case: the mean ΔATT over its seeds and its most frequent outcome."""
 
@@ -241,8 +255,7 @@ def write_paper_report(
     sens = summary[summary["base_case"].str.startswith("sens-")]
     if len(sens):
         levels = SENSITIVITY[sensitivity]["ctm.rho_cr_nor_veh_km"]
-        rows = pd.concat([sens, named[named["seed"].isin(set(sens["seed"]))]])
-        on_grid = _over_seeds(rows[rows["rho_cr_nor_ini_veh_km"].isin(levels)])
+        on_grid = _over_seeds(sensitivity_rows(sens, named, levels))
         save_figure(sensitivity_chart(on_grid), out / "fig_sensitivity.png", 130)
     sections: tuple[str, ...] = (
         targets_markdown(BySeed(named), {k: (variant_cases(k), v[1]) for k, v in VARIANTS.items()}),

@@ -573,3 +573,26 @@ def test_the_twin_of_a_road_the_default_ctm_does_not_fit_keeps_its_own_ctm() -> 
     twin = _twin(s)  # the default ctm.sag_cells_from_m (8 900 m) lies beyond this road's exit
     assert not twin.jad.enabled and twin.ctm.sag_cells_from_m == 4300.0
     assert _twin(Scenario.preset("paper-proper-da")).ctm == CTM()  # a road the defaults fit
+
+
+def test_the_sensitivity_chart_gets_one_row_per_grid_point_and_seed() -> None:
+    """The baseline, the oracle and the option variants have the proper point's initial
+    parameters; only the paper's case is that point (they overprinted it before)."""
+    from jadsumo.experiments.report import sensitivity_rows
+
+    def row(case: str, seed: int, v: float = 27.0, da: bool = True) -> dict[str, object]:
+        return {"base_case": case, "seed": seed, "v_fr_ini_mps": v, "rho_cr_nor_ini_veh_km": 23.0,
+                "rho_cr_sag_ini_veh_km": 18.0, "da": da}  # fmt: skip
+
+    sens = pd.DataFrame([row("sens-v24-nor23-sag18-da", s, v=24.0) for s in (101, 102)])
+    named = pd.DataFrame([
+        row(c, s) for s in (101, 102, 103)
+        for c in ("paper-nojad", "paper-proper-da", "paper-oracle", "paper-proper-da-count",
+                  "paper-proper-da-clw")
+    ] + [row("paper-proper-noda", 101, da=False)])  # fmt: skip
+    got = sensitivity_rows(sens, named, (23.0,))
+    assert sorted(zip(got["base_case"], got["seed"], strict=True)) == [
+        ("paper-proper-da", 101), ("paper-proper-da", 102), ("paper-proper-noda", 101),
+        ("sens-v24-nor23-sag18-da", 101), ("sens-v24-nor23-sag18-da", 102),
+    ]  # fmt: skip
+    assert sensitivity_rows(sens, named, (26.0,)).empty  # another ρ_cr,nor level
