@@ -118,8 +118,10 @@ def fmt(iv: Interval, unit: str = " s") -> str:
     return format_interval(iv, unit)
 
 
-def _finite_values(by: BySeed, case: str, col: str) -> list[float]:
-    return [float(v) for v in by.get(case, col) if v is not None and math.isfinite(float(v))]
+def finite_values(by: BySeed, cases: tuple[str, ...], col: str) -> list[float]:
+    """The finite values of ``col`` over ``cases`` and their seeds (missing ones left out)."""
+    vals = [by.get(c, col) for c in cases]
+    return [float(v) for vs in vals for v in vs if v is not None and math.isfinite(float(v))]
 
 
 def capacity_against_discharge(by: BySeed, case: str) -> str:
@@ -127,9 +129,9 @@ def capacity_against_discharge(by: BySeed, case: str) -> str:
     against the queue discharge the twins' loops showed (``twin_sag_discharge_veh_h``); a
     capacity above the discharge predicts a jam that ends too soon (``under``), below it one
     that lasts too long (``over``). Empty without the numbers."""
-    v = _finite_values(by, case, "v_fr_ini_mps")
-    rho = _finite_values(by, case, "rho_cr_sag_ini_veh_km")
-    q = _finite_values(by, case, "twin_sag_discharge_veh_h")
+    v = finite_values(by, (case,), "v_fr_ini_mps")
+    rho = finite_values(by, (case,), "rho_cr_sag_ini_veh_km")
+    q = finite_values(by, (case,), "twin_sag_discharge_veh_h")
     if not (v and rho and q):
         return ""
     cap = v[0] * rho[0] * 3.6  # m/s × veh/km → veh/h

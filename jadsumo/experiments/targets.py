@@ -31,6 +31,7 @@ from jadsumo.experiments.claims import (
     Claim,
     capacity_against_discharge,
     count_outcomes,
+    finite_values,
     fmt,
     interval_claim,
 )
@@ -48,11 +49,6 @@ NODA_FAILURES = (("paper-ue-noda", "under"), ("paper-oe-noda", "over"))
 def _share(text: str, rule: str, flags: list[bool], need: float, numbers: str) -> Claim:
     k, n = sum(flags), len(flags)
     return Claim(text, rule, n > 0 and k >= need * n, f"{k} of {n}; {numbers}")
-
-
-def _values(by: BySeed, cases: tuple[str, ...], col: str) -> list[float]:
-    vals = [by.get(c, col) for c in cases]
-    return [float(v) for vs in vals for v in vs if v is not None and math.isfinite(float(v))]
 
 
 def target_claims(
@@ -79,7 +75,7 @@ def target_claims(
         all(iv.n > 0 and iv.mean > 0.0 for iv in afc.values()),
         "; ".join(f"{c}: {fmt(iv, ' ml')}" for c, iv in afc.items()),
     ))  # fmt: skip
-    plan = np.array(_values(by, da_cases, "plan_error_s"))
+    plan = np.array(finite_values(by, da_cases, "plan_error_s"))
     sd = float(plan.std(ddof=1)) if plan.size > 1 else math.nan
     mean = float(plan.mean()) if plan.size else math.nan
     claims.append(Claim(
@@ -89,7 +85,7 @@ def target_claims(
         plan.size > 1 and abs(mean) <= PLAN_MEAN_S and sd <= PLAN_SD_S,
         f"mean {mean:+.1f} s, sd {sd:.1f} s (n = {plan.size})",
     ))  # fmt: skip
-    held = _values(by, da_cases, "abv_held_up_s")
+    held = finite_values(by, da_cases, "abv_held_up_s")
     claims.append(Claim(
         "With DA, the AbV is not held up by the queue", f"≤ {HELD_UP_S:g} s in every run",
         bool(held) and max(held) <= HELD_UP_S,
