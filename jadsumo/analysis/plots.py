@@ -12,11 +12,15 @@ from matplotlib.figure import Figure
 
 from jadsumo.analysis.outcome import vehicle_crossing
 from jadsumo.analysis.travel import abv_vehicles
+from jadsumo.numeric import FloatArray
 from jadsumo.scenario.schema import Scenario
 from jadsumo.truth.profile import sags
 
 SPEED_CMAP = "cividis"  # speeds: perceptually uniform and colour-blind safe (dark = slow)
 DENSITY_CMAP = "viridis"  # densities: perceptually uniform (bright = dense)
+#: the colour maps' resolution (matplotlib's default lookup table): speeds within one of this
+#: many bands of the colour scale are drawn in one colour
+COLOUR_LEVELS = 256
 
 
 def time_space_diagram(
@@ -138,24 +142,71 @@ def _draw_speed_segments(
     norm: Normalize,
     colorbar: bool = True,
 ) -> None:
-    """Every vehicle's track as line segments coloured by their mean speed, with a colour bar."""
+    """Every vehicle's track as line segments coloured by speed, with a colour bar."""
     df = traj.sort_values(["vehicle", "t_s"], kind="stable")
     keep_ids = pd.unique(df["vehicle"].to_numpy())[::every_nth_vehicle]
     df = df[df["vehicle"].isin(keep_ids)]
-    t = df["t_s"].to_numpy() / 60.0
-    x = df["pos_m"].to_numpy() / 1000.0
-    v = df["speed_mps"].to_numpy()
-    veh = df["vehicle"].to_numpy()
-    same = veh[1:] == veh[:-1]
-    pts = np.stack([t, x], axis=1)
-    # (n, 2, 2) array: what LineCollection takes fastest
-    segs = np.stack([pts[:-1], pts[1:]], axis=1)[same]
-    lc = LineCollection(segs, cmap=SPEED_CMAP, norm=norm, linewidths=0.4)
-    lc.set_array((v[:-1][same] + v[1:][same]) / 2)
+    segs, v_seg = speed_segments(
+        df["t_s"].to_numpy() / 60.0,
+        df["pos_m"].to_numpy() / 1000.0,
+        df["speed_mps"].to_numpy(),
+        df["vehicle"].to_numpy(),
+        norm,
+    )
+    # an (n, 2, 2) array, what LineCollection takes fastest (its stubs say a sequence)
+    lc = LineCollection(segs, cmap=SPEED_CMAP, norm=norm, linewidths=0.4)  # type: ignore[arg-type]
+    lc.set_array(v_seg)
     ax.add_collection(lc)
     if colorbar:
         cb = fig.colorbar(lc, ax=ax, pad=0.01)
         cb.set_label("speed [m/s]")
+
+
+def speed_segments(
+    t: FloatArray,
+    x: FloatArray,
+    v: FloatArray,
+    vehicle: np.ndarray,
+    norm: Normalize,
+    levels: int = COLOUR_LEVELS,
+    max_samples: int = 60,
+) -> tuple[FloatArray, FloatArray]:
+    """The line segments of the tracks (samples sorted by vehicle, then time) and their speeds.
+
+    A segment joins two consecutive samples of one vehicle; its speed is the mean of its ends.
+    Consecutive segments of one vehicle whose speeds fall in the same of ``levels`` equal bins
+    of ``norm``'s range (a colour map's own resolution: the same colour) are drawn as one,
+    joining the first sample to the last, at most ``max_samples`` samples long: a vehicle in
+    free flow is a handful of segments instead of one per sample. Within a bin the speed varies
+    by at most (v_max - v_min)/``levels``, so the joined segment leaves the track by at most
+    that times its duration (0.1 m/s x 60 s = 6 m, below a pixel of a 10-km axis).
+
+    Returns ``(segments, speeds)``: an (n, 2, 2) array of ((t0, x0), (t1, x1)) and the mean
+    speed of the samples' segments each stands for.
+    """
+    same = vehicle[1:] == vehicle[:-1]
+    v_mid = (v[:-1] + v[1:]) / 2
+    lo, hi = float(norm.vmin), float(norm.vmax)  # type: ignore[arg-type]
+    band = np.clip(np.floor((v_mid - lo) / max(hi - lo, 1e-12) * levels), -1, levels)
+    # a new run of segments starts at every segment whose predecessor is not its own vehicle's
+    # or lies in another band, and after every max_samples segments of one run
+    start = np.ones(len(v_mid), dtype=bool)
+    start[1:] = ~(same[1:] & same[:-1] & (band[1:] == band[:-1]))
+    start[~same] = True  # segments across two vehicles are dropped below
+    run_id = np.cumsum(start) - 1
+    first = np.flatnonzero(start)
+    pos_in_run = np.arange(len(v_mid)) - first[run_id]
+    start |= pos_in_run % max_samples == 0
+    keep = same
+    run_id = np.cumsum(start) - 1
+    first = np.flatnonzero(start)
+    last = np.r_[first[1:], len(v_mid)] - 1  # the run's last segment
+    valid = keep[first]
+    sums = np.bincount(run_id[keep], weights=v_mid[keep], minlength=len(first))
+    counts = np.bincount(run_id[keep], minlength=len(first))
+    pts = np.stack([t, x], axis=1)
+    segs = np.stack([pts[first], pts[last + 1]], axis=1)[valid]
+    return segs, (sums / np.maximum(counts, 1))[valid]
 
 
 def _draw_sag_and_loops(ax: Axes, scenario: Scenario, loop_pos_m: np.ndarray | None) -> None:
