@@ -160,20 +160,20 @@ def _run_plan(args: argparse.Namespace, plan: Plan, out: Path) -> list[dict[str,
 
 
 def cmd_paper(args: argparse.Namespace) -> int:
+    from jadsumo.cli.paper_args import paper_parts
     from jadsumo.experiments.grid import MAX_RUNS
     from jadsumo.experiments.paper import PAPER_SEEDS, parse_variants
     from jadsumo.experiments.report import paper_plan, write_paper_report
     from jadsumo.experiments.seeds import parse_seeds
 
     _executor(args)  # bad --jobs/--backend fail before anything is resolved
-    robustness = not args.no_robustness
+    parts = paper_parts(args)
     seeds = PAPER_SEEDS if args.seeds is None else parse_seeds(args.seeds, MAX_RUNS)
     sens_seeds = None
     if args.sensitivity_seeds is not None:
         sens_seeds = parse_seeds(args.sensitivity_seeds, MAX_RUNS, "--sensitivity-seeds")
-    variants = parse_variants(args.variants)
-    p = paper_plan(args.sensitivity, robustness, tuple(args.overrides), seeds, sens_seeds,
-                   args.sequential, variants)  # fmt: skip
+    p = paper_plan(parts.sensitivity, parts.robustness, tuple(args.overrides), seeds, sens_seeds,
+                   args.sequential, parse_variants(parts.variants), parts.oracle)  # fmt: skip
     out: Path = args.out
     if args.dry_run:
         return _dry_run(p, out)
@@ -184,8 +184,8 @@ def cmd_paper(args: argparse.Namespace) -> int:
         out,
         p,
         runs,
-        args.sensitivity,
-        robustness,
+        parts.sensitivity,
+        parts.robustness,
         estimators_jobs=0 if args.no_estimators else args.jobs,
     )
     print(report)

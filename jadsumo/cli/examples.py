@@ -26,14 +26,15 @@ EXAMPLES: dict[str, list[tuple[str, str]]] = {
         ("jadsumo plan-error runs/paper/paper-proper-da-s10*", "the paper's runs over seeds"),
     ],
     "paper": [
-        ("jadsumo paper --dry-run", "list the paper set's runs, write nothing"),
+        ("jadsumo paper --full --dry-run", "list the whole set's runs, write nothing"),
         (
             "jadsumo paper --jobs 2",
-            "the whole set into runs/paper/ (234 runs at the paper step: ~60 min on 2 idle cores)",
+            "the named cases at seeds 101-110 into runs/paper/ (71 runs: < 10 min on 2 cores)",
         ),
         (
-            "jadsumo paper --sensitivity none --no-robustness --variants none",
-            "only the baseline, the six cases and the oracle",
+            "jadsumo paper --full --jobs 2",
+            "the whole set: also the oracle, the option variants, the sensitivity grid and the "
+            "robustness set (234 runs at the paper step: ~60 min on 2 idle cores)",
         ),
     ],
     "sweep": [

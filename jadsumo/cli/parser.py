@@ -12,6 +12,7 @@ from typing import NoReturn
 from jadsumo import __version__
 from jadsumo.cli.examples import epilog
 from jadsumo.cli.options import add_set_option
+from jadsumo.cli.paper_args import add_paper_args
 from jadsumo.cli.plan_error import add_plan_error_args
 from jadsumo.experiments.grid import MAX_RUNS
 from jadsumo.scenario.preset_files import list_presets
@@ -193,51 +194,7 @@ def _add_paper(sub: argparse._SubParsersAction[_Parser]) -> None:
         help="the output folder (resumed if it holds this set) (default: %(default)s)",
     )
     _add_executor_args(p)
-    p.add_argument(
-        "--sensitivity",
-        choices=["none", "small", "full"],
-        default="small",
-        help="the grid of initial v_fr, ρ_cr,nor, ρ_cr,sag: small = 3×1×3, full = 3×3×3, "
-        "each without and with DA (default: %(default)s)",
-    )
-    p.add_argument(
-        "--seeds",
-        metavar="LIST",
-        help="the seeds every named case runs at, each with its own no-JAD twin: a comma list, "
-        "a range a-b or both (e.g. 1-10 or 1-5,8); default: 101-110, ten seeds no preset or "
-        "test was tuned on",
-    )
-    p.add_argument(
-        "--sensitivity-seeds",
-        metavar="LIST",
-        help="the seeds of the sensitivity grid and the robustness set (same form); default: "
-        "the first 3 of --seeds",
-    )
-    p.add_argument(
-        "--no-robustness",
-        action="store_true",
-        help="skip the robustness runs (loop noise, loop faults, rain; 17 runs)",
-    )
-    p.add_argument(
-        "--sequential",
-        action="store_true",
-        help="also run sequential JAD (paper-seq-noda, -da, -oracle) at every seed of --seeds "
-        "and add its section to RESULTS.md (4 more runs per seed: the oracle runs its own twin)",
-    )
-    p.add_argument(
-        "--variants",
-        metavar="LIST",
-        default="all",
-        help="the DA cases again with the toolkit's options: a comma list of count (the end "
-        "time from the loops' counts) and clw (that, the loops' confirmation and waypoints), "
-        "all or none (default: %(default)s)",
-    )
-    p.add_argument(
-        "--no-estimators",
-        action="store_true",
-        help="skip the estimator comparison (EKF, EnKF and the open loop re-estimating every "
-        "seed's no-JAD loop data; no extra SUMO run) and its RESULTS.md section",
-    )
+    add_paper_args(p)
     _add_scenario_args(p, positional=False)
 
 

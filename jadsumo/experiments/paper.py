@@ -132,18 +132,19 @@ def resolve(cases: list[Case], common: tuple[str, ...] = ()) -> list[SweepCase]:
     return out
 
 
-def paper_cases(variants: tuple[str, ...] = tuple(VARIANTS)) -> list[Case]:
-    """The paper's baseline, its six JAD cases (Fig. 5 and Fig. 6) and the oracle's reference
-    (:data:`~jadsumo.experiments.claims.ORACLE`: one AbV told the twin's true traffic, the
-    ceiling of the control design on this truth; not a case of Fig. 6), and the DA cases with
-    the toolkit's options (the ``variants`` of :data:`VARIANTS`, default all; not in Fig. 6
-    either)."""
+def paper_cases(variants: tuple[str, ...] = tuple(VARIANTS), oracle: bool = True) -> list[Case]:
+    """The paper's baseline, its six JAD cases (Fig. 5 and Fig. 6), with ``oracle`` the
+    oracle's reference (:data:`~jadsumo.experiments.claims.ORACLE`: one AbV told the twin's
+    true traffic, the ceiling of the control design on this truth; not a case of Fig. 6; it
+    runs its own twin, so it costs two runs), and the DA cases with the toolkit's options (the
+    ``variants`` of :data:`VARIANTS`, default all; not in Fig. 6 either)."""
     options = [
         Case(c, c.removesuffix(f"-{suffix}"), VARIANTS[suffix][0])
         for suffix in variants
         for c in variant_cases(suffix)
     ]
-    return [Case(PAPER_BASELINE, PAPER_BASELINE), *(Case(c, c) for c in PAPER_CASES), *options]
+    named = [c for c in PAPER_CASES if oracle or c != "paper-oracle"]
+    return [Case(PAPER_BASELINE, PAPER_BASELINE), *(Case(c, c) for c in named), *options]
 
 
 def sensitivity_cases(level: str = "small") -> list[Case]:
@@ -263,7 +264,26 @@ def _seeds_note(named: pd.DataFrame, sens: pd.DataFrame, robust: bool) -> list[s
             "The presets were tuned on seeds 1–6 (the AbV departure of 1 830 s on seed 1); "
             "none of these seeds is one of them.",
         ]
-    return lines
+    return lines + _not_run_note(named, sens, robust)
+
+
+def _not_run_note(named: pd.DataFrame, sens: pd.DataFrame, robust: bool) -> list[str]:
+    """The parts of the full paper set this one left out, and how to add them."""
+    cases = set(named["base_case"]) if len(named) else set()
+    parts = {
+        "the oracle (`--oracle`)": "paper-oracle" in cases,
+        "the option variants (`--variants all`)": any(c.split("-")[-1] in VARIANTS for c in cases),
+        "the sensitivity grid (`--sensitivity small`)": len(sens) > 0,
+        "the robustness set (`--robustness`)": robust,
+    }
+    missing = [what for what, ran in parts.items() if not ran]
+    if not missing:
+        return []
+    return [
+        "",
+        f"**Not in this set:** {', '.join(missing)}; their claims and sections are absent, "
+        "not failed. `jadsumo paper --full` runs them all (234 runs, about an hour on 2 cores).",
+    ]
 
 
 def outcome_table(summary: pd.DataFrame) -> str:

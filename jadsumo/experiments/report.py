@@ -99,13 +99,15 @@ def paper_plan(
     sensitivity_seeds: tuple[int, ...] | None = None,
     sequential: bool = False,
     variants: tuple[str, ...] = tuple(VARIANTS),
+    oracle: bool = True,
 ) -> Plan:
     """The paper set: its named cases (and, with ``sequential``, the sequential cases of
     :data:`~jadsumo.experiments.sequential.SEQUENTIAL_CASES`) at every seed of ``seeds``, the
     sensitivity grid at
     ``sensitivity`` and (if ``robustness``) the robustness set at every seed of
     ``sensitivity_seeds`` (default: the first :data:`SENSITIVITY_SEED_COUNT` of ``seeds``);
-    the DA cases again for each of ``variants`` (:data:`VARIANTS`, default all); every case
+    the DA cases again for each of ``variants`` (:data:`VARIANTS`, default all) and, with
+    ``oracle``, the oracle's reference at every seed of ``seeds``; every case
     validated (raises on bad overrides, a ``seed=`` override, or more than
     :data:`MAX_RUNS` runs)."""
     if any(o.replace(" ", "").startswith("seed=") for o in overrides):
@@ -115,7 +117,9 @@ def paper_plan(
         )
     sens_seeds = seeds[:SENSITIVITY_SEED_COUNT] if sensitivity_seeds is None else sensitivity_seeds
     extra = sensitivity_cases(sensitivity) + (robustness_cases() if robustness else [])
-    named = paper_cases(variants) + ([Case(c, c) for c in SEQUENTIAL_CASES] if sequential else [])
+    named = paper_cases(variants, oracle) + (
+        [Case(c, c) for c in SEQUENTIAL_CASES] if sequential else []
+    )
     total = len(named) * len(seeds) + len(extra) * len(sens_seeds) + 1
     if total > MAX_RUNS:
         raise SweepError(

@@ -197,7 +197,7 @@ BAD = [
     (["paper", "--seeds", "1-10000000000"], "'1-10000000000': 10000000000 seeds, at most 500"),
     (
         ["paper", "--seeds", "1-80"],
-        "--seeds: the paper set would be 1214 runs (14 cases × 80 seeds",
+        "--seeds: the paper set would be 561 runs (7 cases × 80 seeds",
     ),
     (["paper", "--sensitivity-seeds", "a"], "--sensitivity-seeds 'a': expected positive integers"),
     (["paper", "--sensitivity", "huge"], "argument --sensitivity: invalid choice: 'huge'"),

@@ -204,11 +204,14 @@ def test_dry_run_lists_the_runs_and_writes_nothing(
     out = capsys.readouterr().out.splitlines()
     assert out == ["seed-1", "seed-2", "2 runs (2 cases, 0 shared no-JAD twins) into sw: "
                    "0 complete, 2 to run"]  # fmt: skip
-    assert main(["paper", "--dry-run", "--out", "p"]) == 0
+    assert main(["paper", "--dry-run", "--out", "p"]) == 0  # the named cases at 10 seeds
+    last = capsys.readouterr().out.splitlines()[-1]
+    assert last == "71 runs (71 cases, 0 shared no-JAD twins) into p: 0 complete, 71 to run"
+    assert main(["paper", "--dry-run", "--out", "p", "--full"]) == 0
     last = capsys.readouterr().out.splitlines()[-1]
     assert last == "234 runs (234 cases, 0 shared no-JAD twins) into p: 0 complete, 234 to run"
     # sequential JAD: 3 cases at each of the 10 seeds, the oracle with a twin of its own
-    assert main(["paper", "--dry-run", "--out", "p", "--sequential"]) == 0
+    assert main(["paper", "--dry-run", "--out", "p", "--full", "--sequential"]) == 0
     listed = capsys.readouterr().out.splitlines()
     assert (
         listed[-1] == "264 runs (264 cases, 0 shared no-JAD twins) into p: 0 complete, 264 to run"

@@ -99,9 +99,12 @@ def test_the_seeds_note_names_the_robustness_set_only_when_it_ran() -> None:
     s = summary([101, 102])
     sens = s.assign(base_case="sens-x", case=s["case"] + "-sens")
     both = pd.concat([s, sens], ignore_index=True)
-    # a sequential section alone is not the robustness set
-    assert "robustness" not in results_markdown(both, [], ("## Sequential JAD",), robust=False)
-    assert "and the robustness set on" in results_markdown(both, [], ("## R",), robust=True)
+    # a sequential section alone is not the robustness set: the note says it was left out
+    md = results_markdown(both, [], ("## Sequential JAD",), robust=False)
+    assert "and the robustness set on" not in md
+    assert "the robustness set (`--robustness`)" in md.split("**Not in this set:**")[1]
+    md = results_markdown(both, [], ("## R",), robust=True)
+    assert "and the robustness set on" in md and "robustness set (`--robustness`)" not in md
 
 
 def test_outcome_table_and_per_seed_table() -> None:
