@@ -186,7 +186,7 @@ def cmd_paper(args: argparse.Namespace) -> int:
         runs,
         parts.sensitivity,
         parts.robustness,
-        estimators_jobs=0 if args.no_estimators else args.jobs,
+        estimators_jobs=args.jobs if parts.estimators else 0,
     )
     print(report)
     return EXIT_FAIL if any(r["status"] == "failed" for r in runs) else EXIT_OK

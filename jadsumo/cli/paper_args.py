@@ -1,9 +1,10 @@
 """``jadsumo paper``'s own arguments and the parts of the paper set they choose.
 
 By default the set is the paper's named cases (the no-JAD baseline and the six JAD cases of
-Fig. 5 and Fig. 6) at the reporting seeds: 71 runs, under 10 minutes on 2 cores. ``--full``
-adds the rest (the oracle, the option variants, the sensitivity grid and the robustness set:
-234 runs, about an hour); each part's own flag, when given, wins over ``--full`` either way.
+Fig. 5 and Fig. 6) at the reporting seeds: 71 runs, about 10 minutes on 2 cores. ``--full``
+adds the rest: the oracle, the option variants, the sensitivity grid and the robustness set
+(234 runs, about an hour) and the estimator comparison. Each part's own flag, when given, wins
+over ``--full`` either way.
 """
 
 from __future__ import annotations
@@ -20,9 +21,9 @@ def add_paper_args(p: argparse.ArgumentParser) -> None:
         "--full",
         action="store_true",
         help="the whole set: the named cases and also the oracle, the option variants (all), "
-        "the sensitivity grid (small) and the robustness set (234 runs, ~60 min on 2 cores); "
-        "without it, the baseline and the six cases only (71 runs, < 10 min); the flags "
-        "below choose each part either way",
+        "the sensitivity grid (small), the robustness set (234 runs, ~60 min on 2 cores) and "
+        "the estimator comparison; without it, the baseline and the six cases only (71 runs, "
+        "~10 min); the flags below choose each part either way",
     )
     p.add_argument(
         "--sensitivity",
@@ -74,10 +75,12 @@ def add_paper_args(p: argparse.ArgumentParser) -> None:
         "all or none (default: all with --full, else none)",
     )
     p.add_argument(
-        "--no-estimators",
-        action="store_true",
-        help="skip the estimator comparison (EKF, EnKF and the open loop re-estimating every "
-        "seed's no-JAD loop data; no extra SUMO run) and its RESULTS.md section",
+        "--estimators",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="the estimator comparison: EKF, EnKF and the open loop re-estimating every seed's "
+        "no-JAD loop data (no extra SUMO run) and its RESULTS.md section (default: with "
+        "--full only)",
     )
 
 
@@ -89,6 +92,7 @@ class PaperParts:
     robustness: bool
     oracle: bool
     variants: str  # the --variants list (parsed by jadsumo.experiments.paper.parse_variants)
+    estimators: bool = False
 
 
 def paper_parts(args: argparse.Namespace) -> PaperParts:
@@ -103,4 +107,5 @@ def paper_parts(args: argparse.Namespace) -> PaperParts:
         robustness=bool(pick(args.robustness, True, False)),
         oracle=bool(pick(args.oracle, True, False)),
         variants=str(pick(args.variants, "all", "none")),
+        estimators=bool(pick(args.estimators, True, False)),
     )
