@@ -187,6 +187,8 @@ def cmd_paper(args: argparse.Namespace) -> int:
         parts.sensitivity,
         parts.robustness,
         estimators_jobs=args.jobs if parts.estimators else 0,
+        plan_sources=parts.plan_sources,
+        jobs=args.jobs,
     )
     print(report)
     return EXIT_FAIL if any(r["status"] == "failed" for r in runs) else EXIT_OK

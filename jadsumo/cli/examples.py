@@ -29,7 +29,7 @@ EXAMPLES: dict[str, list[tuple[str, str]]] = {
         ("jadsumo paper --full --dry-run", "list the whole set's runs, write nothing"),
         (
             "jadsumo paper --jobs 2",
-            "the named cases at seeds 101-110 into runs/paper/ (71 runs: < 10 min on 2 cores)",
+            "the named cases at seeds 101-110 into runs/paper/ (71 runs: ~10 min on 2 cores)",
         ),
         (
             "jadsumo paper --full --jobs 2",

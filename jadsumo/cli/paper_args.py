@@ -3,8 +3,8 @@
 By default the set is the paper's named cases (the no-JAD baseline and the six JAD cases of
 Fig. 5 and Fig. 6) at the reporting seeds: 71 runs, about 10 minutes on 2 cores. ``--full``
 adds the rest: the oracle, the option variants, the sensitivity grid and the robustness set
-(234 runs, about an hour) and the estimator comparison. Each part's own flag, when given, wins
-over ``--full`` either way.
+(234 runs, about an hour), the plan errors' sources and the estimator comparison. Each part's
+own flag, when given, wins over ``--full`` either way.
 """
 
 from __future__ import annotations
@@ -21,9 +21,9 @@ def add_paper_args(p: argparse.ArgumentParser) -> None:
         "--full",
         action="store_true",
         help="the whole set: the named cases and also the oracle, the option variants (all), "
-        "the sensitivity grid (small), the robustness set (234 runs, ~60 min on 2 cores) and "
-        "the estimator comparison; without it, the baseline and the six cases only (71 runs, "
-        "~10 min); the flags below choose each part either way",
+        "the sensitivity grid (small), the robustness set (234 runs, ~60 min on 2 cores), the "
+        "plan errors' sources and the estimator comparison; without it, the baseline and the "
+        "six cases only (71 runs, ~10 min); the flags below choose each part either way",
     )
     p.add_argument(
         "--sensitivity",
@@ -75,6 +75,14 @@ def add_paper_args(p: argparse.ArgumentParser) -> None:
         "all or none (default: all with --full, else none)",
     )
     p.add_argument(
+        "--plan-sources",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="where each DA run's plan error comes from: its predictions replayed with the "
+        "state, the parameters or the inflow from its twin (plan_sources.csv and a RESULTS.md "
+        "section; no extra SUMO run) (default: with --full only)",
+    )
+    p.add_argument(
         "--estimators",
         action=argparse.BooleanOptionalAction,
         default=None,
@@ -93,6 +101,7 @@ class PaperParts:
     oracle: bool
     variants: str  # the --variants list (parsed by jadsumo.experiments.paper.parse_variants)
     estimators: bool = False
+    plan_sources: bool = False
 
 
 def paper_parts(args: argparse.Namespace) -> PaperParts:
@@ -108,4 +117,5 @@ def paper_parts(args: argparse.Namespace) -> PaperParts:
         oracle=bool(pick(args.oracle, True, False)),
         variants=str(pick(args.variants, "all", "none")),
         estimators=bool(pick(args.estimators, True, False)),
+        plan_sources=bool(pick(args.plan_sources, True, False)),
     )

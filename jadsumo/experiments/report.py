@@ -243,11 +243,15 @@ def write_paper_report(
     robustness: bool,
     *,
     estimators_jobs: int = 0,
+    plan_sources: bool = True,
+    jobs: int = 1,
     log: Any = print,
 ) -> Path:
     """The paper set's summary tables, figures and ``RESULTS.md`` in ``out``; returns the
     path of ``RESULTS.md``. With ``estimators_jobs`` > 0 the estimators are compared on the
-    twins' loop data, that many seeds at a time, and RESULTS.md gets the section."""
+    twins' loop data, that many seeds at a time, and RESULTS.md gets the section; with
+    ``plan_sources`` the DA runs' predictions are replayed (``jobs`` at a time) for where their
+    plan errors come from."""
     every = summarise(out, p, runs)  # the twins and the bound's run too
     summary = paper_summary(every)
     write_summary(out, summary, runs)
@@ -269,8 +273,9 @@ def write_paper_report(
         sections += (sequential_markdown(seq),)
     if robustness:
         sections += (robustness_markdown(robustness_summary(summary)),)
-    plan_sources = _plan_sources_section(out, p, named, max(estimators_jobs, 1), log)
-    sections += (plan_sources,) if plan_sources else ()
+    if plan_sources:
+        section = _plan_sources_section(out, p, named, max(jobs, 1), log)
+        sections += (section,) if section else ()
     if estimators_jobs > 0:
         section = _estimator_section(out, p, named, estimators_jobs, log)
         sections += (section,) if section else ()

@@ -3,9 +3,9 @@ the imports again.
 
 With ``spawn`` every run's process is a new interpreter that imports numpy, pandas, scipy, numba
 and jadsumo before it simulates: about 1.3 s of CPU per run, and 4 s where the environment has
-no compiled bytecode (``uv sync`` compiles none unless asked, as ``[tool.uv]
-compile-bytecode`` in pyproject.toml now does, and ``PYTHONDONTWRITEBYTECODE`` keeps Python
-from caching it), against 14-18 s of a 7 200-s paper run. With ``forkserver`` a
+no compiled bytecode (``uv sync`` compiles none unless asked, ``uv sync --compile-bytecode``
+as ``.ci/run`` does, and ``PYTHONDONTWRITEBYTECODE`` keeps Python from caching it), against
+14-18 s of a 7 200-s paper run. With ``forkserver`` a
 server process, started once, imports :data:`PRELOAD` and then only forks: each run still gets
 a fresh process of its own, forked from a server that has run no simulation and holds no run's
 state, with the modules already imported (each run then loads numba's cached kernels itself).

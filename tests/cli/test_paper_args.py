@@ -20,13 +20,14 @@ def parts(*argv: str) -> PaperParts:
     ("argv", "want", "n_runs"),
     [
         ((), PaperParts("none", False, False, "none"), 7 * 10 + 1),
-        (("--full",), PaperParts("small", True, True, "all", True), 234),
+        (("--full",), PaperParts("small", True, True, "all", True, True), 234),
         (
             ("--full", "--no-oracle", "--sensitivity", "none"),
-            PaperParts("none", True, False, "all", True),
+            PaperParts("none", True, False, "all", True, True),
             (7 + 6) * 10 + 17 * 3 + 1,
         ),
-        (("--full", "--no-estimators"), PaperParts("small", True, True, "all", False), 234),
+        (("--full", "--no-estimators"), PaperParts("small", True, True, "all", False, True), 234),
+        (("--plan-sources",), PaperParts("none", False, False, "none", False, True), 71),
         (("--estimators",), PaperParts("none", False, False, "none", True), 71),
         (
             ("--oracle", "--variants", "clw"),

@@ -511,7 +511,7 @@ def test_paper_command_end_to_end_on_a_short_truth(
     RESULTS.md are written; a re-run runs nothing."""
     out = tmp_path / "paper"
     argv = ["paper", "--out", str(out), "--seeds", "1-2", "--sensitivity", "none",
-            "--no-robustness", "--no-progress", "--variants", "none", "--oracle",
+            "--no-robustness", "--no-progress", "--variants", "none", "--oracle", "--plan-sources",
             *(a for s in PAPER_SHORT for a in ("--set", s))]  # fmt: skip
     assert main(argv) == 0
     check_paper_dir(out, (1, 2), variants=())
