@@ -208,7 +208,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     runs = _run_plan(args, p, out)
     if runs is None:
         return EXIT_INTERRUPTED
-    summary = summarise(out, p, runs)
+    summary = summarise(out, p, runs, args.jobs)
     write_summary(out, summary, runs)
     print(out / "summary.csv")
     return EXIT_FAIL if any(r["status"] == "failed" for r in runs) else EXIT_OK

@@ -252,7 +252,7 @@ def write_paper_report(
     twins' loop data, that many seeds at a time, and RESULTS.md gets the section; with
     ``plan_sources`` the DA runs' predictions are replayed (``jobs`` at a time) for where their
     plan errors come from."""
-    every = summarise(out, p, runs)  # the twins and the bound's run too
+    every = summarise(out, p, runs, jobs)  # the twins and the bound's run too
     summary = paper_summary(every)
     write_summary(out, summary, runs)
     seq = summary[summary["base_case"].isin(SEQUENTIAL_CASES)]

@@ -211,13 +211,39 @@ def execute(p: Plan, out_dir: Path, executor: Executor, progress: bool = True) -
     return by_name([*skipped, *results])
 
 
-def summarise(out_dir: Path, p: Plan, results: list[Result] | None = None) -> pd.DataFrame:
+def _scores(out_dir: Path, p: Plan, jobs: int) -> dict[str, dict[str, Any]]:
+    """:func:`~jadsumo.analysis.outcome.jad_metrics` of every complete case against its
+    complete shared twin, ``jobs`` at a time."""
+    from jadsumo.analysis.outcome import jad_metrics
+
+    pairs = [
+        (c.name, c.scenario, out_dir / c.name, out_dir / p.twin_of[c.name])
+        for c in p.cases
+        if c.name in p.twin_of
+        and _complete(out_dir / c.name)
+        and _complete(out_dir / p.twin_of[c.name])
+    ]
+    if jobs > 1 and len(pairs) > 1:
+        from concurrent.futures import ProcessPoolExecutor
+
+        from jadsumo.experiments.start_method import worker_context
+
+        with ProcessPoolExecutor(min(jobs, len(pairs)), mp_context=worker_context()) as pool:
+            scored = list(pool.map(jad_metrics, *zip(*(x[1:] for x in pairs), strict=True)))
+    else:
+        scored = [jad_metrics(*x[1:]) for x in pairs]
+    return {x[0]: j for x, j in zip(pairs, scored, strict=True)}
+
+
+def summarise(
+    out_dir: Path, p: Plan, results: list[Result] | None = None, jobs: int = 1
+) -> pd.DataFrame:
     """One row per case: its name, ``base_case`` (the case it replicates at its seed, else its
     own name), ``seed``, grid values, status, metrics (with ``sag_discharge_veh_h``, the
     queue discharge its loops show downstream of the sag) and (JAD cases) the scored
-    outcome and ``twin_sag_discharge_veh_h``, the twin's."""
-    from jadsumo.analysis.outcome import jad_metrics
-
+    outcome and ``twin_sag_discharge_veh_h``, the twin's; the JAD cases are scored against
+    their shared twins ``jobs`` at a time."""
+    scores = _scores(out_dir, p, jobs)
     status = {r["case"]: r for r in results or []}
     rows = []
     for c in p.cases:
@@ -242,9 +268,8 @@ def summarise(out_dir: Path, p: Plan, results: list[Result] | None = None) -> pd
             # the queue discharge the run's loops show downstream of the sag (None: no breakdown)
             row["sag_discharge_veh_h"] = (m.get("fd_true") or {}).get("sag_discharge_veh_h")
             twin = p.twin_of.get(c.name)
-            if twin is not None and _complete(out_dir / twin):
-                j = jad_metrics(c.scenario, run, out_dir / twin)
-                row.update({k: j.get(k) for k in JAD_METRICS})
+            if twin is not None and c.name in scores:
+                row.update({k: scores[c.name].get(k) for k in JAD_METRICS})
                 fd = json.loads((out_dir / twin / "metrics.json").read_text()).get("fd_true")
                 row["twin_sag_discharge_veh_h"] = (fd or {}).get("sag_discharge_veh_h")
             elif c.scenario.jad.enabled:  # scored against its own twin (the oracle's)
