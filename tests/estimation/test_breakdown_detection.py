@@ -44,7 +44,8 @@ def test_a_nan_estimate_raises_naming_the_period_and_the_cell(
         est.period(180.0, flows, occ)
 
 
-def test_the_open_loop_is_checked_too(monkeypatch: pytest.MonkeyPatch) -> None:
+@pytest.mark.filterwarnings("ignore:invalid value encountered in multiply:RuntimeWarning")
+def test_the_open_loop_is_checked_too(monkeypatch: pytest.MonkeyPatch) -> None:  # inf·0 = NaN
     s = load_scenario("ci-breakdown", ["estimation.method='open-loop'"])
     est = PeriodicEstimation(s)
     est.estimator._x[-3] = np.inf  # v_fr: the forecast turns every density into NaN
