@@ -197,13 +197,12 @@ def speed_segments(
     first = np.flatnonzero(start)
     pos_in_run = np.arange(len(v_mid)) - first[run_id]
     start |= pos_in_run % max_samples == 0
-    keep = same
     run_id = np.cumsum(start) - 1
     first = np.flatnonzero(start)
     last = np.r_[first[1:], len(v_mid)] - 1  # the run's last segment
-    valid = keep[first]
-    sums = np.bincount(run_id[keep], weights=v_mid[keep], minlength=len(first))
-    counts = np.bincount(run_id[keep], minlength=len(first))
+    valid = same[first]  # a run is one vehicle's, or the lone segment across two
+    sums = np.bincount(run_id[same], weights=v_mid[same], minlength=len(first))
+    counts = np.bincount(run_id[same], minlength=len(first))
     pts = np.stack([t, x], axis=1)
     segs = np.stack([pts[first], pts[last + 1]], axis=1)[valid]
     return segs, (sums / np.maximum(counts, 1))[valid]

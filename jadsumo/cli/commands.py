@@ -186,7 +186,7 @@ def cmd_paper(args: argparse.Namespace) -> int:
         runs,
         parts.sensitivity,
         parts.robustness,
-        estimators_jobs=args.jobs if parts.estimators else 0,
+        estimators=parts.estimators,
         plan_sources=parts.plan_sources,
         jobs=args.jobs,
     )

@@ -19,6 +19,7 @@ from jadsumo.analysis.outcome import RunOutcome
 from jadsumo.analysis.replication import format_interval, mean_interval
 from jadsumo.experiments.claims import (
     HOLDS_SHARE,
+    ORACLE,
     SIGNIFICANT_DETERIORATION_S,
     paper_claims,
     sensitivity_claims,
@@ -36,7 +37,7 @@ PAPER_CASES = (
     "paper-ue-da",
     "paper-oe-noda",
     "paper-oe-da",
-    "paper-oracle",
+    ORACLE,
 )
 #: the DA cases again with the toolkit's own options (docs/models.md) beside the paper's,
 #: judged by the same targets: the case suffix -> (its overrides, what it changes). "count":
@@ -143,7 +144,7 @@ def paper_cases(variants: tuple[str, ...] = tuple(VARIANTS), oracle: bool = True
         for suffix in variants
         for c in variant_cases(suffix)
     ]
-    named = [c for c in PAPER_CASES if oracle or c != "paper-oracle"]
+    named = [c for c in PAPER_CASES if oracle or c != ORACLE]
     return [Case(PAPER_BASELINE, PAPER_BASELINE), *(Case(c, c) for c in named), *options]
 
 
@@ -271,7 +272,7 @@ def _not_run_note(named: pd.DataFrame, sens: pd.DataFrame, robust: bool) -> list
     """The parts of the full paper set this one left out, and how to add them."""
     cases = set(named["base_case"]) if len(named) else set()
     parts = {
-        "the oracle (`--oracle`)": "paper-oracle" in cases,
+        "the oracle (`--oracle`)": ORACLE in cases,
         "the option variants (`--variants all`)": any(c.split("-")[-1] in VARIANTS for c in cases),
         "the sensitivity grid (`--sensitivity small`)": len(sens) > 0,
         "the robustness set (`--robustness`)": robust,

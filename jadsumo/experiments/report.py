@@ -242,16 +242,16 @@ def write_paper_report(
     sensitivity: str,
     robustness: bool,
     *,
-    estimators_jobs: int = 0,
+    estimators: bool = False,
     plan_sources: bool = True,
     jobs: int = 1,
     log: Any = print,
 ) -> Path:
     """The paper set's summary tables, figures and ``RESULTS.md`` in ``out``; returns the
-    path of ``RESULTS.md``. With ``estimators_jobs`` > 0 the estimators are compared on the
-    twins' loop data, that many seeds at a time, and RESULTS.md gets the section; with
-    ``plan_sources`` the DA runs' predictions are replayed (``jobs`` at a time) for where their
-    plan errors come from."""
+    path of ``RESULTS.md``. The work after the runs goes ``jobs`` processes at a time: the
+    scores against the twins, with ``plan_sources`` the DA runs' predictions replayed for where
+    their plan errors come from, with ``estimators`` the estimators compared on the twins'
+    loop data; each of the two adds its section to RESULTS.md."""
     every = summarise(out, p, runs, jobs)  # the twins and the bound's run too
     summary = paper_summary(every)
     write_summary(out, summary, runs)
@@ -274,10 +274,10 @@ def write_paper_report(
     if robustness:
         sections += (robustness_markdown(robustness_summary(summary)),)
     if plan_sources:
-        section = _plan_sources_section(out, p, named, max(jobs, 1), log)
+        section = _plan_sources_section(out, p, named, jobs, log)
         sections += (section,) if section else ()
-    if estimators_jobs > 0:
-        section = _estimator_section(out, p, named, estimators_jobs, log)
+    if estimators:
+        section = _estimator_section(out, p, named, jobs, log)
         sections += (section,) if section else ()
     text = results_markdown(summary[~summary.index.isin(seq.index)], runs, sections, robustness)
     write_atomic(out / "RESULTS.md", text.encode("utf-8"))
