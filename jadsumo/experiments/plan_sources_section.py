@@ -5,13 +5,12 @@ no-JAD twin, as a mean (sd) per case and source, and ``plan_sources.csv`` beside
 from __future__ import annotations
 
 from collections.abc import Mapping
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import pandas as pd
 
 from jadsumo.analysis.plan_sources import SOURCES, RunRecords, plan_error_sources
-from jadsumo.experiments.start_method import worker_context
+from jadsumo.experiments.start_method import process_map
 from jadsumo.threads import single_threaded_blas
 
 __all__ = ["DA_CASES", "plan_sources_markdown", "plan_sources_table"]
@@ -32,11 +31,7 @@ def plan_sources_table(
     """``case, seed, source, plan_error_s`` for every (case, seed) → (run, twin) in ``pairs``,
     ``jobs`` runs at a time."""
     keys = list(pairs)
-    if jobs > 1 and len(keys) > 1:
-        with ProcessPoolExecutor(min(jobs, len(keys)), mp_context=worker_context()) as pool:
-            tables = list(pool.map(_one, *zip(*(pairs[k] for k in keys), strict=True)))
-    else:
-        tables = [_one(*pairs[k]) for k in keys]
+    tables = process_map(_one, *zip(*(pairs[k] for k in keys), strict=True), jobs=jobs)
     parts = [
         t.assign(case=case, seed=seed)[["case", "seed", "source", "plan_error_s"]]
         for (case, seed), t in zip(keys, tables, strict=True)

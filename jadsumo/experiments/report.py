@@ -45,6 +45,7 @@ from jadsumo.experiments.plan_sources_section import (
 from jadsumo.experiments.robustness import robustness_cases, robustness_markdown, robustness_summary
 from jadsumo.experiments.run import check_detectors_match
 from jadsumo.experiments.sequential import SEQUENTIAL_CASES, sequential_markdown
+from jadsumo.experiments.start_method import process_map
 from jadsumo.experiments.sweep import summarise, write_summary
 from jadsumo.experiments.targets import targets_markdown
 from jadsumo.rundir import (
@@ -132,22 +133,29 @@ def paper_plan(
     return plan(resolve(specs, overrides))
 
 
-def _fig5(out: Path, p: Plan, named: pd.DataFrame) -> None:
-    """Fig. 5 of each named case at the first seed (``fig5_<case>.png``)."""
+def _fig5(out: Path, p: Plan, named: pd.DataFrame, jobs: int) -> None:
+    """Fig. 5 of each named case at the first seed (``fig5_<case>.png``), ``jobs`` at a time."""
     if named.empty:
         return
     first = int(named["seed"].iloc[0])
-    for row in named[named["seed"] == first].itertuples():
-        run = out / str(row.case)
-        if not (run / "metrics.json").is_file():
-            continue
-        s = load_scenario(run / "scenario.toml")
-        fig = time_space_diagram(
-            pd.read_parquet(run / "trajectories.parquet"), s, loop_chainages(s),
-            predictions=pd.read_parquet(run / "predictions.parquet"),
-            twin_traj=pd.read_parquet(_twin_dir(out, p, str(row.case)) / "trajectories.parquet"),
-        )  # fmt: skip
-        save_figure(fig, out / f"fig5_{row.base_case}.png", 120)
+    todo = [
+        (out / str(row.case), _twin_dir(out, p, str(row.case)), out / f"fig5_{row.base_case}.png")
+        for row in named[named["seed"] == first].itertuples()
+        if (out / str(row.case) / "metrics.json").is_file()
+    ]
+    process_map(draw_fig5, *zip(*todo, strict=True), jobs=jobs)
+
+
+def draw_fig5(run: Path, twin: Path, dest: Path) -> None:
+    """The time-space diagram of the run in ``run`` (its predicted shadows and its twin's
+    uncontrolled AbV drawn over it) into ``dest``."""
+    s = load_scenario(run / "scenario.toml")
+    fig = time_space_diagram(
+        pd.read_parquet(run / "trajectories.parquet"), s, loop_chainages(s),
+        predictions=pd.read_parquet(run / "predictions.parquet"),
+        twin_traj=pd.read_parquet(twin / "trajectories.parquet"),
+    )  # fmt: skip
+    save_figure(fig, dest, 120)
 
 
 def _twin_dir(out: Path, p: Plan, case: str) -> Path:
@@ -257,7 +265,7 @@ def write_paper_report(
     write_summary(out, summary, runs)
     seq = summary[summary["base_case"].isin(SEQUENTIAL_CASES)]
     named = summary[summary["base_case"].str.startswith("paper-") & ~summary.index.isin(seq.index)]
-    _fig5(out, p, named)
+    _fig5(out, p, named, jobs)
     _jad_and_twin(out, p, seq)
     save_figure(benefits_chart(named), out / "fig6_benefits.png", 150)
     sens = summary[summary["base_case"].str.startswith("sens-")]

@@ -16,9 +16,13 @@ a running SUMO, open files) reaches the runs.
 from __future__ import annotations
 
 import multiprocessing as mp
-from typing import Any
+from collections.abc import Callable, Iterable
+from concurrent.futures import ProcessPoolExecutor
+from typing import Any, TypeVar
 
-__all__ = ["PRELOAD", "worker_context"]
+__all__ = ["PRELOAD", "process_map", "worker_context"]
+
+R = TypeVar("R")
 
 PRELOAD = ["jadsumo.experiments.run"]
 """The modules the server imports once (:func:`jadsumo.experiments.executors.run_one` imports
@@ -33,3 +37,15 @@ def worker_context() -> Any:
     ctx = mp.get_context("forkserver")
     ctx.set_forkserver_preload(PRELOAD)
     return ctx
+
+
+def process_map(fn: Callable[..., R], *iterables: Iterable[Any], jobs: int = 1) -> list[R]:
+    """``[fn(*args) for args in zip(*iterables)]``, ``jobs`` processes at a time
+    (:func:`worker_context`); in this process when ``jobs`` <= 1 or there is at most one call.
+    ``fn`` must be importable (a module-level function), its arguments and result picklable.
+    The results keep the order of the arguments; the first exception raised is re-raised."""
+    calls = list(zip(*iterables, strict=True))
+    if jobs <= 1 or len(calls) <= 1:
+        return [fn(*args) for args in calls]
+    with ProcessPoolExecutor(min(jobs, len(calls)), mp_context=worker_context()) as pool:
+        return list(pool.map(fn, *zip(*calls, strict=True)))

@@ -34,6 +34,7 @@ import pandas as pd
 
 from jadsumo.experiments.executors import Executor, Result, Run, by_name
 from jadsumo.experiments.grid import Plan, SweepError
+from jadsumo.experiments.start_method import process_map
 from jadsumo.rundir import (
     OutputRefused,
     claim_collection_dir,
@@ -223,15 +224,7 @@ def _scores(out_dir: Path, p: Plan, jobs: int) -> dict[str, dict[str, Any]]:
         and _complete(out_dir / c.name)
         and _complete(out_dir / p.twin_of[c.name])
     ]
-    if jobs > 1 and len(pairs) > 1:
-        from concurrent.futures import ProcessPoolExecutor
-
-        from jadsumo.experiments.start_method import worker_context
-
-        with ProcessPoolExecutor(min(jobs, len(pairs)), mp_context=worker_context()) as pool:
-            scored = list(pool.map(jad_metrics, *zip(*(x[1:] for x in pairs), strict=True)))
-    else:
-        scored = [jad_metrics(*x[1:]) for x in pairs]
+    scored = process_map(jad_metrics, *zip(*(x[1:] for x in pairs), strict=True), jobs=jobs)
     return {x[0]: j for x, j in zip(pairs, scored, strict=True)}
 
 
