@@ -264,8 +264,9 @@ def cmd_bench(args: argparse.Namespace) -> int:
         raise BadInput(f"--repeat {args.repeat}: must be >= 1")
     if not (args.duration > 0 and math.isfinite(args.duration)):
         raise BadInput(f"--duration {args.duration}: must be a finite number > 0")
-    if args.sweep < 0:
-        raise BadInput(f"--sweep {args.sweep}: must be >= 0")
+    for flag in ("sweep", "prefix"):
+        if getattr(args, flag) < 0:
+            raise BadInput(f"--{flag} {getattr(args, flag)}: must be >= 0")
     sweep_s = args.sweep_duration
     if sweep_s is not None and not (sweep_s > 0 and math.isfinite(sweep_s)):
         raise BadInput(f"--sweep-duration {sweep_s}: must be a finite number > 0")
@@ -290,7 +291,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
         _with(base, {"duration_s": sweep_s or base.duration_s}, f"--sweep-duration {sweep_s}")
     report = run_bench(
         base, steps, args.duration, args.repeat, args.sweep, args.sweep_duration or base.duration_s,
-        args.sumo_step, not args.no_full_step,
+        args.sumo_step, not args.no_full_step, args.prefix,
     )  # fmt: skip
     print(json.dumps(report, indent=2) if args.json else format_report(report))
     return EXIT_OK

@@ -261,6 +261,15 @@ def _add_bench(sub: argparse._SubParsersAction[_Parser]) -> None:
     )
     p.add_argument("--scenario", default="default", help="scenario file or preset")
     p.add_argument(
+        "--prefix",
+        type=int,
+        default=0,
+        metavar="N",
+        help="also time N times a JAD run (paper-proper-da, seed 101) from 0 against one "
+        "started from its twin at its trigger, and the twin with and without checkpoints "
+        "(4 paper runs each, about a minute; default: 0, not timed)",
+    )
+    p.add_argument(
         "--steps",
         default="0.1,0.01",
         help="comma-separated driver.step_s values (default: %(default)s)",

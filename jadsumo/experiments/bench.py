@@ -33,6 +33,7 @@ from typing import Any
 
 import numpy as np
 
+from jadsumo.experiments.bench_prefix import bench_prefix, format_prefix
 from jadsumo.scenario.schema import Scenario
 from jadsumo.sim.clock import simulate
 from jadsumo.sim.network import build_network
@@ -107,6 +108,7 @@ def bench_step(
     repeat: int,
     sumo_step_s: float = 0.1,
     full_step: bool = True,
+    prefix_repeat: int = 0,
 ) -> dict[str, Any]:
     """Benchmark one truth step; see the module docstring. When SUMO's step ``sumo_step_s`` is
     a whole multiple of ``step_s``, ``jadsumo`` is the sub-stepped mode (SUMO at
@@ -192,12 +194,14 @@ def run_bench(
     sweep_duration_s: float | None = None,
     sumo_step_s: float = 0.1,
     full_step: bool = True,
+    prefix_repeat: int = 0,
 ) -> dict[str, Any]:
     """All truth steps; ``ratio_median`` is the median wall ratio jadsumo/plain SUMO at the
     same step, at the first truth step (the worst one over all steps is
     ``ratio_median_worst``), ``ratio_median_sumo_step`` the same against plain SUMO at SUMO's
     step ``sumo_step_s`` (sub-stepped truth steps; else the same as ``ratio_median``). With
-    ``sweep_runs`` > 0 also the scaling of a sweep of that many runs from 1 to 2 workers."""
+    ``sweep_runs`` > 0 also the scaling of a sweep of that many runs from 1 to 2 workers, with
+    ``prefix_repeat`` > 0 a JAD run from its twin (:mod:`jadsumo.experiments.bench_prefix`)."""
     from jadsumo.estimation.ekf import bench_estimator
 
     results = [bench_step(base, s, duration_s, repeat, sumo_step_s, full_step) for s in steps]
@@ -212,6 +216,8 @@ def run_bench(
     }
     if sweep_runs > 0:
         report["sweep"] = sweep_scaling(base, sweep_runs, sweep_duration_s or duration_s)
+    if prefix_repeat > 0:
+        report["prefix"] = bench_prefix(prefix_repeat)
     return report
 
 
@@ -280,6 +286,8 @@ def format_report(report: dict[str, Any]) -> str:
             + f"; speed-up 1 -> {max(sw['wall_s'], key=int)} workers {sw['speedup']:.2f}"
             f" (efficiency {sw['efficiency']:.2f})"
         )
+    if report.get("prefix"):
+        lines.append(format_prefix(report["prefix"]))
     lines.append(
         f"ratio_median = {report['ratio_median']:.3f}, "
         f"ratio_median_sumo_step = {report['ratio_median_sumo_step']:.3f}"
@@ -326,7 +334,8 @@ def sweep_scaling(
     Every job count runs the identical set of runs into its own temporary folder, so the
     speed-up is measured side by side in one call: wall(1 worker) / wall(N workers).
     """
-    from jadsumo.experiments.executors import LocalExecutor, Run
+    from jadsumo.experiments.executors import LocalExecutor
+    from jadsumo.experiments.worker import Run
 
     todo = [
         Run(f"seed-{k}", base.replace({"seed": k, "duration_s": duration_s, "name": f"seed-{k}"}))

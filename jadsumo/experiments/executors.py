@@ -19,12 +19,10 @@ from __future__ import annotations
 
 import math
 import os
-import shutil
 import signal
 import sys
 import time
-import traceback
-from collections.abc import Callable, Iterable
+from collections.abc import Iterable
 from dataclasses import dataclass
 from multiprocessing.connection import Connection, wait
 from pathlib import Path
@@ -33,55 +31,9 @@ from typing import Any, Protocol
 from tqdm import tqdm
 
 from jadsumo.experiments.start_method import worker_context
-from jadsumo.scenario.schema import Scenario
+from jadsumo.experiments.worker import Result, Run, Worker, remove_unfinished, run_one
 
 BACKENDS = ("local", "ray")
-Result = dict[str, Any]
-
-
-@dataclass(frozen=True)
-class Run:
-    """One simulation to execute: its directory name under the sweep's folder and its scenario.
-
-    ``replace``: the directory exists but is broken (e.g. an unreadable ``metrics.json``); the
-    run replaces it instead of being skipped as complete.
-    """
-
-    name: str
-    scenario: Scenario
-    replace: bool = False
-
-
-Worker = Callable[[Run, str], Result]
-
-
-def run_one(run: Run, out_dir: str) -> Result:
-    """Worker: run ``run`` into ``out_dir/run.name`` unless it is complete already.
-
-    Errors come back as plain text (libsumo's exceptions do not pickle), never raised.
-    """
-    from jadsumo.experiments.run import run_scenario
-
-    out = Path(out_dir) / run.name
-    if not run.replace and (out / "metrics.json").is_file():
-        return {"case": run.name, "status": "skipped (complete)"}
-    t0 = time.perf_counter()
-    try:
-        run_scenario(run.scenario, out, progress=False, force=run.replace)
-    except Exception as exc:  # reported, not raised: the other runs go on
-        return {
-            "case": run.name,
-            "status": "failed",
-            "error": f"{type(exc).__name__}: {exc}",
-            "traceback": traceback.format_exc(limit=5),
-        }
-    return {"case": run.name, "status": "done", "wall_s": round(time.perf_counter() - t0, 2)}
-
-
-def remove_unfinished(out_dir: Path, name: str) -> None:
-    """Remove what an interrupted or killed worker left of run ``name``: its temporary dirs."""
-    for tmp in out_dir.glob(f".{name}.tmp-*"):
-        shutil.rmtree(tmp, ignore_errors=True)
 
 
 class Progress:

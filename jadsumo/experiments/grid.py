@@ -13,8 +13,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from jadsumo.experiments.executors import Run
+from jadsumo.experiments.prefix import shares_prefix
 from jadsumo.experiments.seeds import parse_seeds, seeded_name
+from jadsumo.experiments.worker import Run
 from jadsumo.scenario.errors import ScenarioError
 from jadsumo.scenario.loading import load_scenario
 from jadsumo.scenario.model_sections import CTM, JAD, Estimation
@@ -290,4 +291,21 @@ def plan(cases: list[SweepCase]) -> Plan:
     clash = {r.name for r in runs} & set(extra)
     if clash:
         raise SweepError(f"case name {sorted(clash)[0]!r} is reserved for a twin")
-    return Plan(tuple(cases), (*extra.values(), *runs), twin_of)
+    return Plan(tuple(cases), _share_prefixes([*extra.values(), *runs], twin_of), twin_of)
+
+
+def _share_prefixes(runs: list[Run], twin_of: dict[str, str]) -> tuple[Run, ...]:
+    """The runs with the JAD runs that can start from their twin at the trigger
+    (:func:`~jadsumo.experiments.prefix.shares_prefix`) marked so, and those twins marked to
+    write checkpoints."""
+    by_name = {r.name: r for r in runs}
+    starts = {
+        r.name: twin_of[r.name]
+        for r in runs
+        if r.name in twin_of and shares_prefix(r.scenario, by_name[twin_of[r.name]].scenario)
+    }
+    writers = set(starts.values())
+    return tuple(
+        dataclasses.replace(r, checkpoints=r.name in writers, start_from=starts.get(r.name))
+        for r in runs
+    )

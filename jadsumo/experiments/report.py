@@ -19,7 +19,6 @@ from jadsumo.analysis.plots import (
 from jadsumo.experiments.bounds import BOUND, bounds_markdown
 from jadsumo.experiments.claims import ORACLE, BySeed
 from jadsumo.experiments.estimators import estimators_markdown, score_truths, write_comparison
-from jadsumo.experiments.executors import Result
 from jadsumo.experiments.grid import MAX_RUNS, Plan, SweepError, plan
 from jadsumo.experiments.paper import (
     PAPER_BASELINE,
@@ -48,6 +47,7 @@ from jadsumo.experiments.sequential import SEQUENTIAL_CASES, sequential_markdown
 from jadsumo.experiments.start_method import process_map
 from jadsumo.experiments.sweep import summarise, write_summary
 from jadsumo.experiments.targets import targets_markdown
+from jadsumo.experiments.worker import Result
 from jadsumo.rundir import (
     claim_collection_dir,
     read_metrics,

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import os
+import shutil
 import time
 from importlib import metadata
 from pathlib import Path
@@ -18,6 +20,7 @@ from jadsumo.analysis.travel import insertion_delay, travel_metrics
 from jadsumo.control.oracle import TwinOracle
 from jadsumo.control.registry import Controller, make_controller
 from jadsumo.estimation.periodic import PeriodicEstimation
+from jadsumo.experiments.prefix import TwinStart, shares_prefix, splice_sumo_outputs, start_point
 from jadsumo.rundir import (
     OutputRefused,
     RunDataError,
@@ -33,6 +36,7 @@ from jadsumo.rundir import (
 from jadsumo.scenario.errors import ScenarioError
 from jadsumo.scenario.loading import first_difference, load_scenario, parse_override
 from jadsumo.scenario.schema import Scenario
+from jadsumo.sim.checkpoint import SUMO_STATE_OPTIONS, CheckpointWriter
 from jadsumo.sim.clock import simulate
 from jadsumo.sim.network import build_network, demand_arrivals, loop_ids
 from jadsumo.sim.sumo import sumo_command
@@ -77,30 +81,42 @@ def kept_result(out: Path, kind: str, scenario: Scenario) -> dict[str, Any] | No
 
 
 def run_scenario(
-    scenario: Scenario, out: Path, *, progress: bool = True, force: bool = False
+    scenario: Scenario,
+    out: Path,
+    *,
+    progress: bool = True,
+    force: bool = False,
+    checkpoints: Path | None = None,
+    start: TwinStart | None = None,
 ) -> dict[str, Any]:
     """Run ``scenario`` into the run directory ``out``; returns the metrics.
 
     A JAD run (``jad.enabled``) is paired with its no-JAD twin (``jad.twin``): the same scenario
     with the controller off, run first into ``out/twin/``; its AbV gives the true absorbing end
-    time. The directory is written atomically: if anything fails, nothing is left behind.
+    time, and the JAD run starts from its state at the trigger (:mod:`jadsumo.experiments.prefix`).
+    The directory is written atomically: if anything fails, nothing is left behind.
     ``out`` must be new, empty, or (with ``force``) a jadsumo run directory; anything else
-    raises :class:`OutputRefused` before anything runs.
+    raises :class:`OutputRefused` before anything runs. In a sweep, a twin shared by other runs
+    writes its checkpoints into ``checkpoints``, and a JAD run scored against a shared twin
+    may ``start`` from it.
     """
     with atomic_dir(out, "run", replace=force) as tmp:
         twin_metrics = None
         if scenario.jad.enabled and scenario.jad.twin:
             twin = scenario.replace({"jad.enabled": False})
             (tmp / "twin").mkdir()
-            twin_metrics = _execute(twin, tmp / "twin", progress)
+            own = tmp / ".twin-checkpoints" if shares_prefix(scenario, twin) else None
+            twin_metrics = _execute(twin, tmp / "twin", progress, checkpoints=own)
             write_marker(tmp / "twin", "run")
+            start = None if own is None else TwinStart(tmp / "twin", own)
         oracle = None
         if twin_metrics is not None and scenario.jad.uses_twin_traffic:
             oracle = twin_oracle(scenario, tmp / "twin")
-        metrics = _execute(scenario, tmp, progress, oracle)
+        metrics = _execute(scenario, tmp, progress, oracle, checkpoints=checkpoints, start=start)
         if twin_metrics is not None:
             metrics.update(jad_metrics(scenario, tmp, tmp / "twin"))
             write_json(metrics, tmp / "metrics.json")
+        shutil.rmtree(tmp / ".twin-checkpoints", ignore_errors=True)
     return metrics
 
 
@@ -114,21 +130,38 @@ def twin_oracle(scenario: Scenario, twin: Path) -> TwinOracle:
 
 @single_threaded_blas()
 def _execute(
-    scenario: Scenario, tmp: Path, progress: bool, oracle: TwinOracle | None = None
+    scenario: Scenario,
+    tmp: Path,
+    progress: bool,
+    oracle: TwinOracle | None = None,
+    *,
+    checkpoints: Path | None = None,
+    start: TwinStart | None = None,
 ) -> dict[str, Any]:
     """One simulation with its estimator (and controller), all files written into ``tmp``;
-    BLAS at one thread meanwhile (:func:`~jadsumo.threads.single_threaded_blas`)."""
+    BLAS at one thread meanwhile (:func:`~jadsumo.threads.single_threaded_blas`). With
+    ``checkpoints`` it writes one there at every loop period; with ``start`` (a JAD run) it
+    starts from the twin's at its trigger where it can (:mod:`jadsumo.experiments.prefix`)."""
     wall0 = time.perf_counter()
     outputs = SumoOutputs(tmp / SUMO_DIR, scenario.output.fcd_period_s)
     outputs.folder.mkdir()
     files = build_network(scenario, tmp / "net", outputs.loop_file(tmp / "net"))
-    command = sumo_command(scenario, files.net, files.routes, files.loops, extra=outputs.options())
+    extra = [*outputs.options(), *(SUMO_STATE_OPTIONS if checkpoints is not None else ())]
+    command = sumo_command(scenario, files.net, files.routes, files.loops, extra=extra)
     write_sumocfg(command, outputs.sumocfg, scenario.name)
     estimation = PeriodicEstimation(scenario)
     jad = make_controller(scenario, estimation, oracle) if scenario.jad.enabled else None
-    rec, stats, timings = simulate(
-        scenario, files, command, progress=progress, estimation=estimation, jad=jad
+    restart = (
+        None if start is None or jad is None else start_point(scenario, start, estimation, jad)
     )
+    writer = None if checkpoints is None else CheckpointWriter(checkpoints, scenario)
+    rec, stats, timings = simulate(
+        scenario, files, command, progress=progress, estimation=estimation, jad=jad,
+        checkpoints=writer, restart=restart,
+    )  # fmt: skip
+    if restart is not None:
+        assert start is not None
+        splice_sumo_outputs(start.twin / SUMO_DIR, outputs.folder, restart.k * scenario.sumo_step_s)
     travel = rec.travel_times()
     traj = rec.trajectory_table()
     det = rec.detector_table()
@@ -146,6 +179,12 @@ def _execute(
         write_parquet(jad.abv_table(), tmp / "abv.parquet")
     doc = scenario.to_dict()
     doc["provenance"] = provenance(command, tmp)
+    if restart is not None:
+        assert start is not None
+        doc["provenance"]["started_from"] = {
+            "twin": os.path.relpath(start.twin, tmp),
+            "t_s": restart.k * scenario.sumo_step_s,
+        }
     write_toml(doc, tmp / "scenario.toml")
     n_loaded = files.n_vehicles + (1 if scenario.jad.extra_vehicle else 0)
     metrics: dict[str, Any] = {

@@ -25,7 +25,7 @@ __all__ = ["PRELOAD", "process_map", "worker_context"]
 R = TypeVar("R")
 
 PRELOAD = ["jadsumo.experiments.run"]
-"""The modules the server imports once (:func:`jadsumo.experiments.executors.run_one` imports
+"""The modules the server imports once (:func:`jadsumo.experiments.worker.run_one` imports
 this one; it brings every layer a run needs)."""
 
 

@@ -24,6 +24,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import shutil
 import socket
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -32,9 +33,10 @@ from typing import Any
 
 import pandas as pd
 
-from jadsumo.experiments.executors import Executor, Result, Run, by_name
+from jadsumo.experiments.executors import Executor, by_name
 from jadsumo.experiments.grid import Plan, SweepError
 from jadsumo.experiments.start_method import process_map
+from jadsumo.experiments.worker import CHECKPOINTS, Result, Run
 from jadsumo.rundir import (
     OutputRefused,
     claim_collection_dir,
@@ -206,6 +208,8 @@ def execute(p: Plan, out_dir: Path, executor: Executor, progress: bool = True) -
         claim_collection_dir(out_dir)
         with sweep_lock(out_dir):
             results = executor.map(todo, out_dir, progress)
+            # kept if the sweep stops halfway (a resumed one starts from them), not after
+            shutil.rmtree(out_dir / CHECKPOINTS, ignore_errors=True)
     for r in results:
         if r["case"] in broken:
             r["status"] = f"{r['status']} (was broken: {broken[r['case']]})"

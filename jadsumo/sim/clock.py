@@ -39,6 +39,7 @@ from jadsumo.estimation.periodic import PeriodicEstimation
 from jadsumo.interrupts import raise_if_stop_requested
 from jadsumo.numeric import FloatArray
 from jadsumo.scenario.schema import Scenario
+from jadsumo.sim.checkpoint import CheckpointWriter, Restart, restart_command, restore
 from jadsumo.sim.hooks import SimHooks
 from jadsumo.sim.network import ABV_RGBA, NetworkFiles, loop_chainages, loop_ids
 from jadsumo.sim.platoon import Platoon, sync_errors
@@ -63,6 +64,8 @@ def simulate(
     estimation: PeriodicEstimation | None = None,
     jad: Controller | None = None,
     hooks: SimHooks | None = None,
+    checkpoints: CheckpointWriter | None = None,
+    restart: Restart | None = None,
 ) -> tuple[Recorder, RunStats, Timings]:
     """Run the co-simulation of ``scenario`` and return what it recorded.
 
@@ -81,6 +84,10 @@ def simulate(
         hooks: called at the start, when the AbV enters (with its id), every loop period and
             at the end
             (the replay in sumo-gui draws the view with them); they must not change traffic.
+        checkpoints: writes a checkpoint after the steps it asks for (a twin's loop periods;
+            :mod:`jadsumo.sim.checkpoint`), and marks its folder finished at the end.
+        restart: start after its step from its checkpoint instead of from 0 (``estimation``
+            and ``jad`` must already stand where they stood then).
     """
     dt = scenario.sumo_step_s
     n_steps = round(scenario.duration_s / dt)  # SUMO steps
@@ -88,6 +95,8 @@ def simulate(
         total=scenario.duration_s, unit="s", disable=not progress or None, delay=2.0,
         mininterval=0.5, desc=scenario.name, leave=False,
     )  # fmt: skip
+    if restart is not None:
+        command = restart_command(command, restart, dt)
     with SumoSession(command) as sim:
         if hooks is not None:
             hooks.on_start(sim)
@@ -95,11 +104,20 @@ def simulate(
             scenario, files, sim, record=record, sumo_drives=sumo_drives,
             estimation=estimation, jad=jad, hooks=hooks,
         )  # fmt: skip
-        for k in range(n_steps):
+        k0 = 0
+        if restart is not None:
+            restore(run, restart)
+            k0 = restart.k
+            bar.update(k0 * dt)
+        for k in range(k0, n_steps):
             run.step(k)
+            if checkpoints is not None:
+                checkpoints.after_step(run, k + 1)
             if (k + 1) % 100 == 0:
                 bar.update(100 * dt)  # simulated seconds
                 raise_if_stop_requested()  # one that a C callback swallowed
+        if checkpoints is not None:
+            checkpoints.finish()
         run.rec.pending = sim.pending_count()
         if hooks is not None:
             hooks.on_end(sim, n_steps * dt)

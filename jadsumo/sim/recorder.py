@@ -45,6 +45,52 @@ class Recorder:
         # dispatch
         self.abv_ids: list[str] = [ABV_ID] if scenario.jad.extra_vehicle else []
 
+    @classmethod
+    def from_tables(
+        cls,
+        scenario: Scenario,
+        loop_pos_m: FloatArray,
+        loop_ids: list[str],
+        tables: tuple[pd.DataFrame, pd.DataFrame, pd.DataFrame],
+        t_s: float,
+    ) -> Recorder:
+        """The recorder of a run as it stood at the end of the step at ``t_s``, rebuilt from
+        the run's own ``tables`` (:meth:`trajectory_table`, :meth:`detector_table`,
+        :meth:`travel_times`, read back from Parquet, which keeps every float64 exactly): its
+        samples, loop periods, departures and arrivals up to ``t_s``. The AbV ids are this
+        recorder's own (``scenario``'s)."""
+        traj, det, travel = tables
+        rec = cls(scenario, loop_pos_m, loop_ids, record_trajectories=True)
+        tr = traj[traj["t_s"].to_numpy() <= t_s]
+        t = tr["t_s"].to_numpy(dtype=float)
+        ids = tr["vehicle"].to_numpy(dtype=object)
+        pos, v, a = (tr[c].to_numpy(dtype=float) for c in ("pos_m", "speed_mps", "accel_mps2"))
+        cuts = np.flatnonzero(np.diff(t)) + 1
+        for lo, hi in zip(np.r_[0, cuts], np.r_[cuts, len(t)], strict=True):
+            if hi > lo:
+                sl = slice(int(lo), int(hi))
+                rec._traj.append((float(t[lo]), ids[sl].tolist(), pos[sl], v[sl], a[sl]))
+        d = det[det["t_s"].to_numpy() <= t_s]
+        m = len(rec.loop_ids)
+        if len(d) % m:
+            raise ValueError(f"detectors: {len(d)} rows up to {t_s:g} s, not whole periods of {m}")
+        cols = ("flow_veh_h", "occupancy_pct", "speed_mps", "flow_raw_veh_h",
+                "occupancy_raw_pct", "fault", "flow_sumo_veh_h", "occupancy_sumo_pct",
+                "speed_sumo_mps")  # fmt: skip
+        per = [d[c].to_numpy().reshape(-1, m) for c in cols]
+        times = d["t_s"].to_numpy(dtype=float)[::m]
+        rec._det = [(float(times[i]), *(p[i] for p in per)) for i in range(len(times))]
+        veh = travel["vehicle"].astype(str).tolist()
+        dep, arr, fuel = (
+            travel[c].to_numpy(dtype=float) for c in ("depart_s", "arrive_s", "fuel_ml")
+        )
+        for i in np.flatnonzero(dep <= t_s).tolist():
+            rec.depart_s[veh[i]] = float(dep[i])
+        for i in np.flatnonzero(arr <= t_s).tolist():  # NaN (still on the road) compares False
+            rec.arrive_s[veh[i]] = float(arr[i])
+            rec.fuel_ml[veh[i]] = float(fuel[i])
+        return rec
+
     # -- collection (hot path: keep cheap) -------------------------------------------------
     def departures(self, ids: tuple[str, ...], t: float) -> None:
         for v in ids:

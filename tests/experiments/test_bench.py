@@ -12,6 +12,7 @@ import pytest
 
 from jadsumo.cli.commands import main
 from jadsumo.experiments.bench import format_report, run_bench
+from jadsumo.experiments.bench_prefix import bench_prefix, format_prefix
 from jadsumo.scenario.loading import load_scenario
 
 pytestmark = pytest.mark.sumo
@@ -119,3 +120,21 @@ def test_bench_rejects_a_bad_sumo_step(
     assert main(["bench", "--steps", "0.01", "--duration", "60", *extra]) == 2
     err = capsys.readouterr().err
     assert message in err and err.count("\n") == 1, err
+
+
+def test_the_prefix_bench_times_a_jad_run_from_0_and_from_its_twin() -> None:
+    """Structure only: the four runs, their ratios, the start time (speed is not asserted)."""
+    short = {"jad.abv": True, "jad.enabled": True, "jad.dispatch": "trigger",
+             "duration_s": 1200.0, "driver.step_s": 0.1, "sumo.step_s": 0.0}  # fmt: skip
+    p = bench_prefix(1, "ci-breakdown", 1, short)
+    assert set(p["wall_s"]) == {"twin", "twin_checkpoints", "jad_from_0", "jad_from_twin"}
+    assert all(v > 0 for v in p["wall_s"].values())
+    assert p["ratio_start"] > 0 and p["ratio_checkpoints"] > 0
+    assert 0 < p["started_at_s"] <= 1200.0 and p["started_at_s"] % 60.0 == 0
+    assert "ratio_start" in format_prefix(p)
+
+
+def test_bench_rejects_a_negative_prefix(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["bench", "--prefix", "-1"]) == 2
+    err = capsys.readouterr().err
+    assert "--prefix -1: must be >= 0" in err and err.count("\n") == 1, err

@@ -14,10 +14,11 @@ import pandas as pd
 import pytest
 
 from jadsumo.cli.commands import main
-from jadsumo.experiments.executors import LocalExecutor, Result, Run, run_one
+from jadsumo.experiments.executors import LocalExecutor
 from jadsumo.experiments.grid import Plan, expand_grid, plan, truth_key
 from jadsumo.experiments.paper import paper_cases, resolve, sensitivity_cases
 from jadsumo.experiments.sweep import execute, summarise
+from jadsumo.experiments.worker import Result, Run, run_one
 from jadsumo.rundir import MARKER, write_marker
 from jadsumo.scenario.loading import load_scenario
 from jadsumo.scenario.model_sections import CTM

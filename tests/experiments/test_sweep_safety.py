@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from jadsumo.experiments.executors import LocalExecutor, Result, Run, run_one
+from jadsumo.experiments.executors import LocalExecutor
 from jadsumo.experiments.grid import (
     MAX_RUNS,
     RESERVED_NAMES,
@@ -21,6 +21,7 @@ from jadsumo.experiments.grid import (
     plan,
 )
 from jadsumo.experiments.sweep import execute, summarise
+from jadsumo.experiments.worker import Result, Run, run_one
 from jadsumo.scenario.loading import load_scenario
 
 SHORT = ["duration_s=300.0", "demand.time_s=[0.0]", "demand.flow_veh_h=[1500.0]"]
