@@ -91,12 +91,15 @@ def start_point(
     scenario: Scenario, start: TwinStart, estimation: PeriodicEstimation, jad: Controller
 ) -> Restart | None:
     """Where the JAD run of ``scenario`` starts (see the module docstring), with
-    ``estimation`` and ``jad`` fed up to there; None (and neither fed) when the twin's
-    checkpoints do not cover every loop period: the run then starts from 0."""
+    ``estimation`` and ``jad`` fed up to there; None (and neither fed) when the twin is not a
+    complete run directory yet or its checkpoints do not cover every loop period: the run
+    then starts from 0."""
     dt = scenario.sumo_step_s
     every = round(scenario.detectors.period_s / dt)
     n_steps = round(scenario.duration_s / dt)
     steps = saved_steps(start.checkpoints)
+    if not (start.twin / "metrics.json").is_file():  # the twin not finished (or renamed) yet
+        return None
     if not set(range(every, n_steps + 1, every)) <= set(steps):
         return None
     det = read_table(start.twin / "detectors.parquet")

@@ -273,3 +273,20 @@ def test_an_unfinished_checkpoint_folder_has_no_step(tmp_path: Path) -> None:
     assert saved_steps(tmp_path) == []
     (tmp_path / COMPLETE).write_text("")
     assert saved_steps(tmp_path) == [600]
+
+
+def test_a_twin_still_being_written_leaves_the_run_from_0(tmp_path: Path) -> None:
+    """A sweep's JAD run may start while its twin is between finishing its checkpoints and
+    renaming its run directory: no start (and nothing read)."""
+    from jadsumo.experiments.prefix import start_point
+
+    s = load_scenario("ci-breakdown", [*TRIGGER, "duration_s=600"])
+    folder = tmp_path / "ckpt"
+    folder.mkdir()
+    for k in range(600, 6001, 600):  # every loop period's checkpoint of a 600-s run at 0.1 s
+        (folder / f"{k:08d}.pkl").write_bytes(b"")
+        (folder / f"{k:08d}.xml.gz").write_bytes(b"")
+    (folder / COMPLETE).write_text("")
+    twin = tmp_path / "twin"  # no metrics.json: not a complete run directory yet
+    twin.mkdir()
+    assert start_point(s, TwinStart(twin, folder), None, None) is None  # type: ignore[arg-type]
