@@ -179,6 +179,21 @@ def count_stops(
     return int(np.count_nonzero((state[:-1] == 1) & (state[1:] == -1)))
 
 
+ACCELERATING_MPS2 = 0.3
+"""An acceleration [m/s²] above which a vehicle counts as accelerating (:func:`accelerating_time`):
+well above the drift of a platoon in free flow, below IDM+'s 1.0 m/s² out of a queue."""
+
+
+def accelerating_time(traj: pd.DataFrame, vehicles: pd.Index, period_s: float) -> float:
+    """The time [s] the ``vehicles`` spent accelerating harder than :data:`ACCELERATING_MPS2`,
+    from the trajectory samples (``accel_mps2``, the last truth step's) every ``period_s``:
+    each sample above it stands for its period. VT-Micro's fuel rate grows steeply with the
+    acceleration (at 20 m/s, +1 m/s² burns 3.8 times the cruising rate), so this is where a
+    run's fuel goes beyond cruising."""
+    sel = traj["vehicle"].isin(vehicles) & (traj["accel_mps2"] > ACCELERATING_MPS2)
+    return float(sel.sum()) * period_s
+
+
 def insertion_delay(travel: pd.DataFrame, scheduled_s: pd.Series) -> float:
     """Largest delay [s] between a vehicle's scheduled arrival and its insertion into SUMO.
 

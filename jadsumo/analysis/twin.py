@@ -11,6 +11,7 @@ from typing import Any
 from jadsumo.analysis.travel import (
     abv_metrics,
     abv_vehicle,
+    accelerating_time,
     att_set,
     att_window,
     free_flow_travel_time,
@@ -33,7 +34,9 @@ def twin_comparison(scenario: Scenario, run: Path, twin: Path) -> dict[str, Any]
     set) and ``delay_reduction_pct`` (the twin's delay that JAD took away, None without one),
     ``delta_att_vehicles``, ``delta_att_window_s``;
     ``delta_delay_total_veh_h``: the difference of the road totals (every vehicle, those still
-    on the road at the end included); and the twin's AbV (``abv_*_nj``: the JAD run's AbV, the
+    on the road at the end included); ``accel_j_veh_h``, ``accel_nj_veh_h``: the time the set
+    spent accelerating in each run (:func:`~jadsumo.analysis.travel.accelerating_time`, where
+    fuel goes beyond cruising); and the twin's AbV (``abv_*_nj``: the JAD run's AbV, the
     same vehicle uncontrolled). Positive deltas =
     JAD helped.
     """
@@ -43,9 +46,10 @@ def twin_comparison(scenario: Scenario, run: Path, twin: Path) -> dict[str, Any]
     ids, _ = att_set([tj, tn], window)
     free_s = free_flow_travel_time(scenario)
     j, nj = travel_scores(tj, ids, free_s), travel_scores(tn, ids, free_s)
-    cols = ["t_s", "vehicle", "pos_m", "speed_mps"]
+    cols = ["t_s", "vehicle", "pos_m", "speed_mps", "accel_mps2"]
     trj = read_table(run / "trajectories.parquet", [*cols, "is_abv"])
     trn = read_table(twin / "trajectories.parquet", cols)
+    period = scenario.output.trajectory_period_s
     ends = (scenario.duration_s, scenario.road.length_m, scenario.driver.v_des_mps)
     delay_j = road_totals(tj, trj, *ends)[1]
     delay_nj = road_totals(tn, trn, *ends)[1]
@@ -67,5 +71,7 @@ def twin_comparison(scenario: Scenario, run: Path, twin: Path) -> dict[str, Any]
         "delta_att_vehicles": len(ids),
         "delta_att_window_s": list(window),
         "delta_delay_total_veh_h": (delay_nj - delay_j) / VEH_S_PER_VEH_H,
+        "accel_j_veh_h": accelerating_time(trj, ids, period) / VEH_S_PER_VEH_H,
+        "accel_nj_veh_h": accelerating_time(trn, ids, period) / VEH_S_PER_VEH_H,
         **abv_metrics(tn, trn, "_nj", vehicle=abv_vehicle(trj)),
     }

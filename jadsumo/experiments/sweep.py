@@ -87,6 +87,8 @@ JAD_METRICS = (
     "delay_j_veh_h",
     "delay_nj_veh_h",
     "delay_reduction_pct",
+    "accel_j_veh_h",
+    "accel_nj_veh_h",
     "n_abvs",
     "n_abv_proper",
     "n_abv_under",

@@ -73,7 +73,7 @@ def target_claims(
     claims.append(Claim(
         "With DA, fuel: mean ΔAFC > 0 for proper, UE and OE", "each case's mean over seeds > 0",
         all(iv.n > 0 and iv.mean > 0.0 for iv in afc.values()),
-        "; ".join(f"{c}: {fmt(iv, ' ml')}" for c, iv in afc.items()),
+        "; ".join(f"{c}: {fmt(iv, ' ml')}" for c, iv in afc.items()) + _accelerating(by, da_cases),
     ))  # fmt: skip
     plan = np.array(finite_values(by, da_cases, "plan_error_s"))
     sd = float(plan.std(ddof=1)) if plan.size > 1 else math.nan
@@ -100,6 +100,18 @@ def target_claims(
             f"outcomes {count_outcomes(got)}" + capacity_against_discharge(by, case),
         ))  # fmt: skip
     return claims
+
+
+def _accelerating(by: BySeed, da_cases: tuple[str, ...]) -> str:
+    """The time the runs and their twins spent accelerating (a > 0.3 m/s²), mean per run:
+    where fuel goes beyond cruising ("" for a summary without it)."""
+    j, nj = (finite_values(by, da_cases, col) for col in ("accel_j_veh_h", "accel_nj_veh_h"))
+    if not j or len(j) != len(nj):
+        return ""
+    return (
+        f"; accelerating (a > 0.3 m/s²) {np.mean(j):.1f} veh·h a run against its twin's "
+        f"{np.mean(nj):.1f}, more on {sum(a > b for a, b in zip(j, nj, strict=True))} of {len(j)}"
+    )
 
 
 def targets_markdown(

@@ -154,9 +154,11 @@ def test_common_set_delta_att_on_synthetic_tables(tmp_path: Path) -> None:
     for name, tab in (("j", J_TABLE), ("nj", NJ_TABLE)):
         (tmp_path / name).mkdir()
         tab.to_parquet(tmp_path / name / "travel_times.parquet")
-        pd.DataFrame({**end, "speed_mps": [20.0, 0.0], "is_abv": [False, False]}).to_parquet(
-            tmp_path / name / "trajectories.parquet"
-        )
+        # d accelerates in j (not in the set), e in both (not in the set either)
+        accel = [1.0, 1.0] if name == "j" else [1.0, 0.0]
+        pd.DataFrame(
+            {**end, "speed_mps": [20.0, 0.0], "accel_mps2": accel, "is_abv": [False, False]}
+        ).to_parquet(tmp_path / name / "trajectories.parquet")
     m = twin_comparison(s, tmp_path / "j", tmp_path / "nj")
     assert m["delta_att_vehicles"] == 3
     assert m["delta_att_window_s"] == [0.0, 30.0]
@@ -170,6 +172,7 @@ def test_common_set_delta_att_on_synthetic_tables(tmp_path: Path) -> None:
     # + (460 − 9000/v); nj − j = −45 − 2000/27 veh·s
     assert m["delta_delay_total_veh_h"] == pytest.approx((-45.0 - 2000.0 / 27.0) / 3600.0)
     assert m["abv_travel_time_nj_s"] is None and m["abv_stops_nj"] is None  # no AbV here
+    assert m["accel_j_veh_h"] == m["accel_nj_veh_h"] == 0.0  # over the set {a, b, c} only
     # a stated window [10, 25): {b, c}
     s2 = s.replace({"output.att_window_s": [10.0, 25.0]})
     m2 = twin_comparison(s2, tmp_path / "j", tmp_path / "nj")
@@ -297,3 +300,17 @@ def test_abv_metrics_in_a_jad_run_and_its_twin(tmp_path: Path) -> None:
         twin["delay_total_veh_h"] - m["delay_total_veh_h"], abs=1e-5
     )
     assert m["delay_veh_h"] > 0.0 and twin["delay_veh_h"] > 0.0  # a jam: real delay
+
+
+def test_accelerating_time_counts_the_set_s_samples_above_the_bound() -> None:
+    from jadsumo.analysis.travel import ACCELERATING_MPS2, accelerating_time
+
+    traj = pd.DataFrame(
+        {
+            "vehicle": ["a", "a", "a", "b", "b", "c"],
+            "accel_mps2": [0.0, ACCELERATING_MPS2, 1.0, 0.31, -2.0, 1.5],
+        }
+    )
+    # a: one sample above (0.3 itself is not), b: one; c is not in the set
+    assert accelerating_time(traj, pd.Index(["a", "b"]), 0.5) == 1.0
+    assert accelerating_time(traj, pd.Index([]), 1.0) == 0.0

@@ -69,6 +69,13 @@ def test_att_needs_each_case_mean_and_lower_end() -> None:
 def test_fuel_plan_error_and_held_up_bounds() -> None:
     afc = {("proper-da", s): {"delta_afc_ml": -0.5} for s in SEEDS}
     assert not by_start("With DA, fuel", afc).holds
+    assert "accelerating" not in by_start("With DA, fuel").numbers  # a summary without it
+    # where the fuel went: the runs' and their twins' time accelerating, mean per run
+    acc = {(c, s): {"accel_j_veh_h": 20.0 if s == 101 else 10.0, "accel_nj_veh_h": 11.0}
+           for c in ("proper-da", "ue-da", "oe-da") for s in SEEDS}  # fmt: skip
+    numbers = by_start("With DA, fuel", acc).numbers
+    assert numbers.endswith("; accelerating (a > 0.3 m/s²) 11.0 veh·h a run against its twin's "
+                            "11.0, more on 3 of 30"), numbers  # fmt: skip
     # pooled plan error, 30 values: shift OE's by +12 s: mean +4, sd 6.5 (met); by +18: mean +6
     for shift, ok in ((12.0, True), (18.0, False)):
         ch = {("oe-da", s): {"plan_error_s": shift + (3.0 if s % 2 else -3.0)} for s in SEEDS}
