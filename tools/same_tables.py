@@ -27,28 +27,23 @@ import pandas as pd
 SUMO_E1 = ["flow_sumo_veh_h", "occupancy_sumo_pct", "speed_sumo_mps"]
 
 
-def _start(run: Path) -> float | None:
-    """The time a run started from its twin at, or None (from 0, or no scenario.toml)."""
+def _start(run: Path) -> tuple[float, float] | None:
+    """(the time a run started from its twin at, the end of the first loop period after it),
+    or None (from 0, or no scenario.toml)."""
     try:
         doc = tomllib.loads((run / "scenario.toml").read_text("utf-8"))
     except OSError:
         return None
     start = doc.get("provenance", {}).get("started_from")
-    return None if start is None else float(start["t_s"])
+    if start is None:
+        return None
+    t = float(start["t_s"])
+    return t, t + float(doc.get("detectors", {}).get("period_s", 60.0))
 
 
 def _first_after(run_a: Path, run_b: Path) -> tuple[float, float] | None:
-    """(start, the end of the first loop period after it) if either run started from its twin."""
-    t = _start(run_a) if _start(run_a) is not None else _start(run_b)
-    if t is None:
-        return None
-    for run in (run_a, run_b):
-        try:
-            doc = tomllib.loads((run / "scenario.toml").read_text("utf-8"))
-        except OSError:
-            continue
-        return t, t + float(doc.get("detectors", {}).get("period_s", 60.0))
-    return None
+    """:func:`_start` of whichever of the two runs started from its twin."""
+    return _start(run_a) or _start(run_b)
 
 
 def _same_detectors(pa: Path, pb: Path, after: tuple[float, float] | None) -> bool:

@@ -13,6 +13,7 @@ a missing entrance flow keeps the last inflow (persistence).
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import cast
 
@@ -145,9 +146,8 @@ class PeriodicEstimation:
 
     def feed(self, detectors: pd.DataFrame) -> None:
         """Assimilate a whole ``detectors.parquet`` table, period by period."""
-        for t, g in detectors.sort_values(["t_s", "pos_m"]).groupby("t_s", sort=True):
-            t_end = float(cast(float, t))
-            self.period(t_end, g["flow_veh_h"].to_numpy(), g["occupancy_pct"].to_numpy())
+        for t_end, flow, occupancy in loop_periods(detectors):
+            self.period(t_end, flow, occupancy)
 
     # -- tables ------------------------------------------------------------------------------
     @property
@@ -189,3 +189,11 @@ class PeriodicEstimation:
             data[name] = th[:, j] * scale[j]
             data[f"{name}_sd"] = sd[:, j] * scale[j]
         return pd.DataFrame(data)
+
+
+def loop_periods(detectors: pd.DataFrame) -> Iterator[tuple[float, FloatArray, FloatArray]]:
+    """A ``detectors.parquet`` table period by period, as the clock feeds the estimator: the
+    period's end [s] and its flows [veh/h] and occupancies [%] in the loops' order (by
+    position)."""
+    for t, g in detectors.sort_values(["t_s", "pos_m"]).groupby("t_s", sort=True):
+        yield float(cast(float, t)), g["flow_veh_h"].to_numpy(), g["occupancy_pct"].to_numpy()

@@ -35,7 +35,7 @@ from pathlib import Path
 import pandas as pd
 
 from jadsumo.control.registry import Controller
-from jadsumo.estimation.periodic import PeriodicEstimation
+from jadsumo.estimation.periodic import PeriodicEstimation, loop_periods
 from jadsumo.rundir import read_table
 from jadsumo.scenario.errors import ScenarioError
 from jadsumo.scenario.schema import Scenario
@@ -78,9 +78,8 @@ def replay_to_dispatch(
     """Feed ``detectors`` (a twin's loop data) to ``estimation`` and ``jad`` period by period,
     as the clock does while no AbV is on the road, until the trigger fires; returns the end of
     that period [s], or None if it never fires (both are then fed every period)."""
-    for t, g in detectors.sort_values(["t_s", "pos_m"]).groupby("t_s", sort=True):
-        t_end = float(t)  # type: ignore[arg-type]
-        estimation.period(t_end, g["flow_veh_h"].to_numpy(), g["occupancy_pct"].to_numpy())
+    for t_end, flow, occupancy in loop_periods(detectors):
+        estimation.period(t_end, flow, occupancy)
         jad.on_period(t_end, None, None)
         if jad.awaiting_vehicle:
             return t_end

@@ -80,6 +80,11 @@ def kept_result(out: Path, kind: str, scenario: Scenario) -> dict[str, Any] | No
     return metrics
 
 
+TWIN_CHECKPOINTS = ".twin-checkpoints"
+"""Where a single JAD run's own twin keeps its checkpoints (inside the run's temporary
+directory; removed before it is complete)."""
+
+
 def run_scenario(
     scenario: Scenario,
     out: Path,
@@ -105,7 +110,7 @@ def run_scenario(
         if scenario.jad.enabled and scenario.jad.twin:
             twin = scenario.replace({"jad.enabled": False})
             (tmp / "twin").mkdir()
-            own = tmp / ".twin-checkpoints" if shares_prefix(scenario, twin) else None
+            own = tmp / TWIN_CHECKPOINTS if shares_prefix(scenario, twin) else None
             twin_metrics = _execute(twin, tmp / "twin", progress, checkpoints=own)
             write_marker(tmp / "twin", "run")
             start = None if own is None else TwinStart(tmp / "twin", own)
@@ -116,7 +121,7 @@ def run_scenario(
         if twin_metrics is not None:
             metrics.update(jad_metrics(scenario, tmp, tmp / "twin"))
             write_json(metrics, tmp / "metrics.json")
-        shutil.rmtree(tmp / ".twin-checkpoints", ignore_errors=True)
+        shutil.rmtree(tmp / TWIN_CHECKPOINTS, ignore_errors=True)
     return metrics
 
 

@@ -71,10 +71,9 @@ class CheckpointWriter:
         folder.mkdir(parents=True, exist_ok=True)
         (folder / COMPLETE).unlink(missing_ok=True)
 
-    def after_step(self, co: CoSimulation, k: int) -> None:
-        """After SUMO step ``k`` (t = k·Δt_SUMO) and its tasks: a checkpoint if one is due."""
-        if k % self.every:
-            return
+    def save(self, co: CoSimulation, k: int) -> None:
+        """The checkpoint after SUMO step ``k`` (t = k·Δt_SUMO, a loop period's end) and its
+        tasks."""
         state, py = _paths(self.folder, k)
         co.sim.api.simulation.saveState(str(state))
         py.write_bytes(pickle.dumps({a: getattr(co, a) for a in STATE}, pickle.HIGHEST_PROTOCOL))

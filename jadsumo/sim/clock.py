@@ -111,8 +111,8 @@ def simulate(
             bar.update(k0 * dt)
         for k in range(k0, n_steps):
             run.step(k)
-            if checkpoints is not None:
-                checkpoints.after_step(run, k + 1)
+            if checkpoints is not None and (k + 1) % checkpoints.every == 0:
+                checkpoints.save(run, k + 1)
             if (k + 1) % 100 == 0:
                 bar.update(100 * dt)  # simulated seconds
                 raise_if_stop_requested()  # one that a C callback swallowed
