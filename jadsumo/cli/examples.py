@@ -34,7 +34,7 @@ EXAMPLES: dict[str, list[tuple[str, str]]] = {
         (
             "jadsumo paper --full --jobs 2",
             "the whole set: also the oracle, the option variants, the sensitivity grid and the "
-            "robustness set (234 runs at the paper step: ~60 min on 2 idle cores)",
+            "robustness set (312 runs at the paper step: ~70 min on 2 idle cores)",
         ),
     ],
     "sweep": [

@@ -3,7 +3,7 @@
 By default the set is the paper's named cases (the no-JAD baseline and the six JAD cases of
 Fig. 5 and Fig. 6) at the reporting seeds: 71 runs, about 10 minutes on 2 cores. ``--full``
 adds the rest: the oracle, the option variants, the sensitivity grid and the robustness set
-(234 runs, about an hour), the plan errors' sources and the estimator comparison. Each part's
+(312 runs, about 70 minutes), the plan errors' sources and the estimator comparison. Each part's
 own flag, when given, wins over ``--full`` either way.
 """
 
@@ -21,7 +21,7 @@ def add_paper_args(p: argparse.ArgumentParser) -> None:
         "--full",
         action="store_true",
         help="the whole set: the named cases and also the oracle, the option variants (all), "
-        "the sensitivity grid (small), the robustness set (234 runs, ~60 min on 2 cores), the "
+        "the sensitivity grid (small), the robustness set (312 runs, ~70 min on 2 cores), the "
         "plan errors' sources and the estimator comparison; without it, the baseline and the "
         "six cases only (71 runs, ~10 min); the flags below choose each part either way",
     )
@@ -50,7 +50,8 @@ def add_paper_args(p: argparse.ArgumentParser) -> None:
         action=argparse.BooleanOptionalAction,
         default=None,
         help="the robustness runs (loop noise, loop faults, rain; 17 runs at each of "
-        "--sensitivity-seeds) (default: with --full only)",
+        "--sensitivity-seeds, and the 13 DA ones again for each of --variants) (default: with "
+        "--full only)",
     )
     p.add_argument(
         "--oracle",

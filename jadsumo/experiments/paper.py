@@ -283,7 +283,7 @@ def _not_run_note(named: pd.DataFrame, sens: pd.DataFrame, robust: bool) -> list
     return [
         "",
         f"**Not in this set:** {', '.join(missing)}; their claims and sections are absent, "
-        "not failed. `jadsumo paper --full` runs them all (234 runs, about an hour on 2 cores).",
+        "not failed. `jadsumo paper --full` runs them all (312 runs, about 70 minutes on 2 cores).",
     ]
 
 

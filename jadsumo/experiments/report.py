@@ -117,7 +117,7 @@ def paper_plan(
             "--sensitivity-seeds, not --set"
         )
     sens_seeds = seeds[:SENSITIVITY_SEED_COUNT] if sensitivity_seeds is None else sensitivity_seeds
-    extra = sensitivity_cases(sensitivity) + (robustness_cases() if robustness else [])
+    extra = sensitivity_cases(sensitivity) + (robustness_cases(variants) if robustness else [])
     named = paper_cases(variants, oracle) + (
         [Case(c, c) for c in SEQUENTIAL_CASES] if sequential else []
     )

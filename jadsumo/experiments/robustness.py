@@ -17,6 +17,7 @@ the loops' counts as they are, so ×0 is ``paper-proper-da`` itself, re-run unde
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -25,7 +26,7 @@ from typing import Any
 import pandas as pd
 
 from jadsumo.experiments.claims import SIGNIFICANT_DETERIORATION_S
-from jadsumo.experiments.paper import PAPER_BASELINE, Case
+from jadsumo.experiments.paper import PAPER_BASELINE, VARIANTS, Case
 from jadsumo.scenario.model_sections import Estimation
 
 __all__ = [
@@ -77,6 +78,7 @@ class _Meta:
     group: str  # "noise", "fault", "rain" or "baseline"
     what: str  # one line for the table
     twin: str  # the no-JAD run with the same truth
+    variant: str = ""  # the VARIANTS entry the case runs with ("": the preset as it is)
 
 
 def _rain_set(intensity: str) -> tuple[str, ...]:
@@ -102,6 +104,11 @@ def _catalogue() -> dict[str, tuple[Case, _Meta]]:
 
     def add(name: str, source: str, sets: tuple[str, ...], meta: _Meta) -> None:
         out[name] = (Case(name, source, sets), meta)
+        if meta.group == "baseline" or not source.endswith("-da"):
+            return  # the variants change the DA controller only
+        for suffix, (more, _) in VARIANTS.items():  # each right after its preset's case
+            v = f"{name}-{suffix}"
+            out[v] = (Case(v, source, (*sets, *more)), dataclasses.replace(meta, variant=suffix))
 
     for intensity in RAIN:
         add(
@@ -165,15 +172,18 @@ def _catalogue() -> dict[str, tuple[Case, _Meta]]:
     return out
 
 
-def robustness_cases() -> list[Case]:
-    """The robustness runs: the rain twins (no JAD) first, then the JAD-with-DA cases.
+def robustness_cases(variants: tuple[str, ...] = ()) -> list[Case]:
+    """The robustness runs: the rain twins (no JAD) first, then the JAD-with-DA cases, each
+    DA case followed by its runs with the controller options of ``variants`` (names of
+    :data:`jadsumo.experiments.paper.VARIANTS`, named ``<case>-<suffix>``: the same noise,
+    fault or rain with, e.g., the end time from the loops' counts).
 
     The shared dry baseline ``paper-nojad`` (:data:`jadsumo.experiments.paper.PAPER_BASELINE`) is
     not
     among them: it is the paper set's. Every JAD case has ``jad.twin=false``; score it against
     :func:`twin_of`.
     """
-    return [case for case, _ in _catalogue().values()]
+    return [case for case, meta in _catalogue().values() if meta.variant in ("", *variants)]
 
 
 def twin_of(case: str) -> str:
@@ -207,7 +217,11 @@ def robustness_summary(summary: pd.DataFrame) -> pd.DataFrame:
     rows = summary[base.isin(jad) & summary["outcome"].notna()].copy()
     rows["base_case"] = base[rows.index]
     rows["group"] = [cat[c][1].group for c in rows["base_case"]]
-    rows["what"] = [cat[c][1].what for c in rows["base_case"]]
+    rows["variant"] = [cat[c][1].variant for c in rows["base_case"]]
+    rows["what"] = [
+        cat[c][1].what + (f"; `-{cat[c][1].variant}`" if cat[c][1].variant else "")
+        for c in rows["base_case"]
+    ]
     order = {name: k for k, name in enumerate(jad)}
     rows["_order"] = rows["base_case"].map(order)
     keys = ["_order", "seed"] if "seed" in rows.columns else ["_order"]
@@ -265,9 +279,18 @@ def robustness_markdown(summary: pd.DataFrame) -> str:
         da = summary
     else:
         da = summary[summary["da"].astype(bool)]
-    n_ok = int((da["outcome"] == "proper").sum()) if len(da) else 0
-    lines += ["", f"JAD with DA ends proper in {n_ok} of {len(da)} cases{_by_seed(da)}.", ""]
-    return "\n".join(lines)
+    variant = da["variant"] if "variant" in da.columns else pd.Series("", index=da.index)
+    presets = da[variant == ""]
+    n_ok = int((presets["outcome"] == "proper").sum()) if len(presets) else 0
+    lines += ["", f"JAD with DA ends proper in {n_ok} of {len(presets)} cases{_by_seed(presets)}."]
+    for suffix in VARIANTS:
+        rows = da[variant == suffix]
+        if len(rows):
+            ok = int((rows["outcome"] == "proper").sum())
+            lines.append(
+                f"With `-{suffix}` ({VARIANTS[suffix][1]}): {ok} of {len(rows)}{_by_seed(rows)}."
+            )
+    return "\n".join([*lines, ""])
 
 
 def _by_seed(da: pd.DataFrame) -> str:

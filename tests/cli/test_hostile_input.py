@@ -209,12 +209,12 @@ def test_dry_run_lists_the_runs_and_writes_nothing(
     assert last == "71 runs (71 cases, 0 shared no-JAD twins) into p: 0 complete, 71 to run"
     assert main(["paper", "--dry-run", "--out", "p", "--full"]) == 0
     last = capsys.readouterr().out.splitlines()[-1]
-    assert last == "234 runs (234 cases, 0 shared no-JAD twins) into p: 0 complete, 234 to run"
+    assert last == "312 runs (312 cases, 0 shared no-JAD twins) into p: 0 complete, 312 to run"
     # sequential JAD: 3 cases at each of the 10 seeds, the oracle with a twin of its own
     assert main(["paper", "--dry-run", "--out", "p", "--full", "--sequential"]) == 0
     listed = capsys.readouterr().out.splitlines()
     assert (
-        listed[-1] == "264 runs (264 cases, 0 shared no-JAD twins) into p: 0 complete, 264 to run"
+        listed[-1] == "342 runs (342 cases, 0 shared no-JAD twins) into p: 0 complete, 342 to run"
     )
     assert sum(x.startswith("paper-seq-") for x in listed) == 30
     assert _snapshot(tmp_path) == before

@@ -20,13 +20,13 @@ def parts(*argv: str) -> PaperParts:
     ("argv", "want", "n_runs"),
     [
         ((), PaperParts("none", False, False, "none"), 7 * 10 + 1),
-        (("--full",), PaperParts("small", True, True, "all", True, True), 234),
+        (("--full",), PaperParts("small", True, True, "all", True, True), 312),
         (
             ("--full", "--no-oracle", "--sensitivity", "none"),
             PaperParts("none", True, False, "all", True, True),
-            (7 + 6) * 10 + 17 * 3 + 1,
+            (7 + 6) * 10 + (17 + 2 * 13) * 3 + 1,  # each variant's robustness too
         ),
-        (("--full", "--no-estimators"), PaperParts("small", True, True, "all", False, True), 234),
+        (("--full", "--no-estimators"), PaperParts("small", True, True, "all", False, True), 312),
         (("--plan-sources",), PaperParts("none", False, False, "none", False, True), 71),
         (("--estimators",), PaperParts("none", False, False, "none", True), 71),
         (
@@ -38,6 +38,11 @@ def parts(*argv: str) -> PaperParts:
             ("--robustness", "--sensitivity-seeds", "101"),
             PaperParts("none", True, False, "none"),
             7 * 10 + 17 + 1,
+        ),
+        (
+            ("--robustness", "--variants", "clw"),
+            PaperParts("none", True, False, "clw"),
+            (7 + 3) * 10 + (17 + 13) * 3 + 1,
         ),
     ],
 )

@@ -204,6 +204,35 @@ def test_robustness_cases_are_valid_and_paired_with_the_right_twin() -> None:
         assert abs(1.0 - cap(v, T) / cap(d.v_des_mps, d.T_s) - hcm) < 0.007
 
 
+def test_each_variant_repeats_the_da_cases_with_its_options_and_the_same_twin() -> None:
+    """``robustness_cases(variants)``: every DA case again with a variant's overrides (the
+    count end time is exact only for loops that count without error, so its robustness is
+    its own), right after the preset's case; the baselines and the no-DA contrast are not
+    repeated, and the default is the presets' cases only."""
+    base = robustness_cases()
+    both = robustness_cases(("count", "clw"))
+    names = [c.name for c in both]
+    da = [c for c in base if c.source.endswith("-da")]
+    assert len(da) == 13 and len(both) == len(base) + 2 * len(da)
+    assert [c.name for c in robustness_cases(("clw",))] == [
+        n for n in names if not n.endswith("-count")
+    ]
+    for c in da:
+        k = names.index(c.name)
+        assert names[k + 1 : k + 3] == [f"{c.name}-count", f"{c.name}-clw"]
+        s = load_scenario(c.source, c.overrides)
+        v = load_scenario(both[k + 2].source, both[k + 2].overrides)
+        assert (v.jad.end_time, v.jad.trigger_confirm, v.jad.waypoints) == (
+            "count",
+            "loop",
+            "loops",
+        )
+        assert (s.jad.end_time, s.jad.trigger_confirm, s.jad.waypoints) == ("shadow", "none", "end")
+        assert dataclasses.replace(v, jad=s.jad) == s  # the same noise, fault or rain
+        assert twin_of(f"{c.name}-clw") == twin_of(c.name)
+    assert not any(n.endswith(("-noda-clw", "-nojad-clw")) for n in names)
+
+
 def test_run_command_reproduces_the_case() -> None:
     case = next(c for c in robustness_cases() if c.name == "rob-rain-moderate")
     argv = run_command(case, Path("out"))
@@ -243,6 +272,12 @@ def test_robustness_markdown() -> None:
     )
     assert "| rob-rain-heavy-noda | proper, no DA | **no** (over) | +40.0 s | +50.0 s |" in md
     assert "ends proper in 1 of 2 cases" in md  # the cases with DA
+    assert "With `-clw`" not in md
+    clw = summary.iloc[:1].assign(case="rob-noise-x4-clw", outcome="over", variant="clw")
+    md = robustness_markdown(pd.concat([summary.assign(variant=""), clw], ignore_index=True))
+    assert "ends proper in 1 of 2 cases" in md  # the presets' alone
+    assert "With `-clw` (the count end time, the trigger confirmed by a loop" in md
+    assert md.rstrip().endswith(": 0 of 1.")
     assert "(no complete runs)" in robustness_markdown(summary.iloc[:0])
 
 

@@ -125,7 +125,7 @@ def test_paper_seeds_give_one_twin_per_seed_and_default_to_reporting_seeds() -> 
     assert seeds == set(range(101, 111)) and not seeds & set(range(1, 7))  # no tuning seed
     sens = {c.scenario.seed for c in default.cases if not c.name.startswith("paper-")}
     assert sens == {101, 102, 103}
-    assert len(default.runs) == 14 * 10 + (14 + 17) * 3 + 1  # + paper-uniform, once
+    assert len(default.runs) == 14 * 10 + (14 + 17 + 2 * 13) * 3 + 1  # + paper-uniform, once
 
 
 def test_paper_variants_choose_which_option_cases_run() -> None:
