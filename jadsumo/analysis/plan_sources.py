@@ -8,7 +8,7 @@ no-JAD twin records what really happened (the truth's Edie densities in its
 ``estimates.parquet``, the loops' fundamental diagram ``fd_true`` in its ``metrics.json``, the
 uncontrolled AbV in its trajectories). :func:`replay_predictions` re-runs the controller's
 prediction chain (the CTM run ahead of :func:`jadsumo.control.forecast.predict_states`, the
-shadow of :func:`jadsumo.control.controller.shadow_through`, carried from period to period as
+shadow of :func:`jadsumo.control.shadow_bounded.shadow_through`, carried from period to period as
 the controller carries it) from any mix of the two; with the run's own inputs it reproduces
 ``predictions.parquet``. :func:`plan_error_sources` gives the last prediction's error (t_ep −
 the twin AbV's time at p_ep) for each mix in :data:`SOURCES`: what the plan error would be with
@@ -37,10 +37,11 @@ import pandas as pd
 from jadsumo.analysis.loop_counts import LoopCounts
 from jadsumo.analysis.outcome import vehicle_crossing
 from jadsumo.control.abv_plan import AbVPlan, Walk
-from jadsumo.control.controller import shadow_through
 from jadsumo.control.count_end import plan_end_time
+from jadsumo.control.count_fusion import fused_cumulative
 from jadsumo.control.forecast import InflowForecast, predict_states
 from jadsumo.control.shadow import ShadowResult
+from jadsumo.control.shadow_bounded import shadow_through
 from jadsumo.estimation.ctm import CTMGrid
 from jadsumo.estimation.periodic import PeriodicEstimation
 from jadsumo.numeric import FloatArray
@@ -62,9 +63,10 @@ WHAT_IF_SECTIONS = ("estimation", "ctm")
 """The sections :func:`re_estimated` may change: the estimate and the CTM it runs on, not the
 traffic (the truth, the loops, the controller's law are the run's)."""
 
-WHAT_IF_FIELDS = ("jad.end_time",)
+WHAT_IF_FIELDS = ("jad.end_time", "jad.count_sd_veh")
 """Fields of other sections :func:`re_estimated` may change: how the end time is predicted
-(it does not change the dispatch, nor the traffic ahead of the AbV)."""
+and the count error it assumes (they do not change the dispatch, nor the traffic ahead of the
+AbV)."""
 
 SOURCES: dict[str, tuple[str, str, str]] = {
     "recorded": ("estimate", "estimate", "persistence"),
@@ -231,6 +233,19 @@ def _counted(
     the AbV's rank is the entrance loop's count at its dispatch."""
     sc, grid = rec.scenario, rec.grid
     c = LoopCounts.of(sc, grid, rec.detectors, rec.dispatches_s, abv)
+    track = rec.abv[rec.abv["abv"] == abv].set_index("t_s")["pos_m"]
+    period = sc.detectors.period_s
+
+    def counts(t_s: float, k: int) -> FloatArray:
+        """The counts as the controller combined them (count_end.fused_counts)."""
+        at = track[np.abs(track.index - t_s) < 1e-6]
+        return fused_cumulative(
+            c.cumulative_veh[k], c.layout.boundary_index * grid.cell_m, c.rank_veh,
+            sd_veh=sc.jad.count_sd_veh, periods_rank=round(rec.dispatches_s[abv - 1] / period),
+            periods_now=round(t_s / period), rho_vpm=_cells(rec.estimates, t_s, "density_veh_km"),
+            rho_sd_vpm=_cells(rec.estimates, t_s, "density_sd_veh_km"), edges_m=grid.edges_m,
+            abv_m=float(at.iloc[-1]) if len(at) else None,
+        )  # fmt: skip
 
     def counted(p0_m: float, v0_mps: float | None, t_s: float, carry_s: float) -> ShadowResult:
         states, theta = ahead(t_s)
@@ -238,7 +253,7 @@ def _counted(
         k = c.period(t_s)
         t_ep = plan_end_time(
             states, theta, grid, t_s, p0_m, p_ep_m=sc.jad.p_ep_m,
-            boundaries=c.layout.boundary_index, cumulative_veh=c.cumulative_veh[k],
+            boundaries=c.layout.boundary_index, cumulative_veh=counts(t_s, k),
             rank_veh=c.rank_veh, flow_vps=c.flow_vps[k], occupancy=c.occupancy[k],
             l_eff_m=c.layout.l_eff_m,
         )  # fmt: skip

@@ -55,47 +55,23 @@ import pandas as pd
 
 from jadsumo.control.abv_plan import ABV_ID, AbVPlan, Prediction, Walk
 from jadsumo.control.confirm import loops_show_jam
-from jadsumo.control.count_end import count_warnings, counted_end_time, counted_waypoints
+from jadsumo.control.count_end import (
+    count_warnings,
+    counted_end_time,
+    counted_waypoints,
+    fused_counts,
+)
 from jadsumo.control.forecast import JAM_SPEED_MPS, equilibrium_speed, predict_states
 from jadsumo.control.law import Fallback, Mode, abv_acceleration
 from jadsumo.control.oracle import TwinOracle
 from jadsumo.control.shadow import ShadowResult
-from jadsumo.control.shadow import shadow_trajectory as walk_shadow
-from jadsumo.control.shadow_bounded import bounded_shadow
-from jadsumo.estimation.ctm import CTMGrid
+from jadsumo.control.shadow_bounded import shadow_through
 from jadsumo.estimation.periodic import PeriodicEstimation
 from jadsumo.numeric import FloatArray
 from jadsumo.scenario.schema import Scenario
 from jadsumo.truth.drivers import driver_at
 
 log = logging.getLogger(__name__)
-
-
-def shadow_through(
-    states: FloatArray,
-    theta: FloatArray,
-    scenario: Scenario,
-    grid: CTMGrid,
-    p0_m: float,
-    v0_mps: float | None,
-    t_s: float,
-    carry_s: float | None = None,
-) -> ShadowResult:
-    """The shadow from ``p0_m`` at ``t_s`` through predicted CTM ``states`` (rows every Δt_s,
-    parameters ``theta``) by the motion model of ``jad.shadow``; a bounded shadow without a
-    speed starts at its cell's. The controller's prediction, and its offline replay
-    (:func:`jadsumo.analysis.plan_sources.replay_predictions`)."""
-    jad = scenario.jad
-    if jad.shadow == "paper":
-        return walk_shadow(p0_m, t_s, states, grid, theta, jad.p_ep_m, carry_s)
-    speeds = equilibrium_speed(states, theta, grid)
-    if v0_mps is None:
-        v0_mps = float(speeds[0, min(int(p0_m // grid.cell_m), grid.n_cells - 1)])
-    driver = driver_at(scenario, t_s)
-    return bounded_shadow(
-        p0_m, v0_mps, t_s, speeds, grid, float(theta[0]), jad.p_ep_m, driver, scenario.road,
-        carry_s,
-    )  # fmt: skip
 
 
 class JADController:
@@ -183,7 +159,8 @@ class JADController:
             return
         if plan.vehicle is None:
             return  # dispatched: waiting for the next vehicle to enter
-        walk = self._oracle_walk(plan.vehicle) if self.jad.oracle_end else self._count_walk(plan)
+        oracle = self.jad.oracle_end
+        walk = self._oracle_walk(plan.vehicle) if oracle else self._count_walk(plan, abv_pos_m)
         warning = plan.update(t_s, abv_pos_m, abv_speed_mps, self.jad, self.period_s, walk)
         if warning is not None:
             msg = f"{warning}; fallback: {self.fallback}"
@@ -211,24 +188,26 @@ class JADController:
             self._states(), est.theta, self.scenario, self.est.grid, p0_m, v0_mps, t_s, carry_s
         )
 
-    def _count_walk(self, plan: AbVPlan) -> Walk:
+    def _count_walk(self, plan: AbVPlan, abv_pos_m: float | None) -> Walk:
         """:meth:`_walk`, its t_ep from the loops' counts with ``jad.end_time = "count"``
-        (:mod:`jadsumo.control.count_end`; the shadow's where they give none)."""
+        (:mod:`jadsumo.control.count_end`; the shadow's where they give none), the counts
+        combined with the estimate from the AbV at ``abv_pos_m`` on if ``jad.count_sd_veh``."""
         if self.jad.end_time != "count" or plan.rank_veh is None:
             return self._walk
-        rank = plan.rank_veh
+        rank, jad = plan.rank_veh, self.jad
 
         def walk(p0_m: float, v0_mps: float | None, t_s: float, carry_s: float) -> ShadowResult:
             states, theta = self._states(), self.est.estimator.theta
             res = shadow_through(
                 states, theta, self.scenario, self.est.grid, p0_m, v0_mps, t_s, carry_s
             )
-            t_ep = counted_end_time(self.est, states, t_s, p0_m, self.jad.p_ep_m, rank)
+            cum = fused_counts(self.est, rank, plan.dispatched_s, t_s, abv_pos_m, jad.count_sd_veh)
+            t_ep = counted_end_time(self.est, states, t_s, p0_m, jad.p_ep_m, rank, cum)
             if t_ep is None:
                 return res
             ways = (
-                counted_waypoints(self.est, states, t_s, self.jad.p_ep_m, rank)
-                if self.jad.waypoints == "loops"
+                counted_waypoints(self.est, states, t_s, jad.p_ep_m, rank, cum)
+                if jad.waypoints == "loops"
                 else ()
             )
             return dataclasses.replace(res, t_ep_s=t_ep, waypoints=ways)

@@ -34,6 +34,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from jadsumo.control.confirm import loop_speeds
+from jadsumo.control.count_fusion import fused_cumulative
 from jadsumo.control.forecast import equilibrium_speed
 from jadsumo.estimation.ctm import CTMGrid, receiving, sending
 from jadsumo.estimation.periodic import PeriodicEstimation
@@ -50,6 +51,7 @@ __all__ = [
     "counted_end_time",
     "counted_waypoints",
     "end_time_from_counts",
+    "fused_counts",
     "plan_end_time",
 ]
 
@@ -171,17 +173,35 @@ def plan_end_time(
     return max(t_end, t_s + max(p_ep_m - p0_m, 0.0) / float(th[0]))
 
 
+def fused_counts(
+    est: PeriodicEstimation, rank_veh: float, dispatched_s: float, t_s: float,
+    abv_m: float | None, sd_veh: float,
+) -> FloatArray:  # fmt: skip
+    """The estimator's cumulative counts as the count end time takes them: with ``sd_veh``
+    (``jad.count_sd_veh``) > 0, those of the loops ahead of the AbV (at ``abv_m``) combined
+    with the estimate's vehicles between (:func:`jadsumo.control.count_fusion.fused_cumulative`;
+    the rank summed the periods up to ``dispatched_s``, the counts those up to ``t_s``)."""
+    e, period = est.estimator, est.scenario.detectors.period_s
+    return fused_cumulative(
+        est.cumulative_veh, est.layout.boundary_index * est.grid.cell_m, rank_veh, sd_veh=sd_veh,
+        periods_rank=round(dispatched_s / period), periods_now=round(t_s / period),
+        rho_vpm=e.densities, rho_sd_vpm=e.density_sd, edges_m=est.grid.edges_m, abv_m=abv_m,
+    )  # fmt: skip
+
+
 def counted_end_time(
     est: PeriodicEstimation, states: ArrayLike, t_s: float, p0_m: float, p_ep_m: float,
-    rank_veh: float,
+    rank_veh: float, cumulative_veh: ArrayLike | None = None,
 ) -> float | None:  # fmt: skip
-    """:func:`plan_end_time` from the estimator's latest period: its cumulative counts, its
-    last loop data and θ (the controller's end time with ``jad.end_time = "count"``)."""
+    """:func:`plan_end_time` from the estimator's latest period: its cumulative counts (or
+    ``cumulative_veh``, :func:`fused_counts`), its last loop data and θ (the controller's end
+    time with ``jad.end_time = "count"``)."""
     if est.last_flow_vps is None or est.last_occupancy is None:
         return None
+    cum = est.cumulative_veh if cumulative_veh is None else cumulative_veh
     return plan_end_time(
         states, est.estimator.theta, est.grid, t_s, p0_m, p_ep_m=p_ep_m,
-        boundaries=est.layout.boundary_index, cumulative_veh=est.cumulative_veh,
+        boundaries=est.layout.boundary_index, cumulative_veh=cum,
         rank_veh=rank_veh, flow_vps=est.last_flow_vps, occupancy=est.last_occupancy,
         l_eff_m=est.layout.l_eff_m,
     )  # fmt: skip
@@ -223,13 +243,15 @@ def count_waypoints(
 
 
 def counted_waypoints(
-    est: PeriodicEstimation, states: ArrayLike, t_s: float, p_ep_m: float, rank_veh: float
-) -> tuple[tuple[float, float], ...]:
-    """:func:`count_waypoints` from the estimator's cumulative counts and θ (the controller's
-    with ``jad.waypoints = "loops"``)."""
+    est: PeriodicEstimation, states: ArrayLike, t_s: float, p_ep_m: float, rank_veh: float,
+    cumulative_veh: ArrayLike | None = None,
+) -> tuple[tuple[float, float], ...]:  # fmt: skip
+    """:func:`count_waypoints` from the estimator's cumulative counts (or ``cumulative_veh``)
+    and θ (the controller's with ``jad.waypoints = "loops"``)."""
+    cum = est.cumulative_veh if cumulative_veh is None else cumulative_veh
     return count_waypoints(
         states, est.estimator.theta, est.grid, t_s, p_ep_m=p_ep_m,
-        boundaries=est.layout.boundary_index, cumulative_veh=est.cumulative_veh,
+        boundaries=est.layout.boundary_index, cumulative_veh=cum,
         rank_veh=rank_veh,
     )  # fmt: skip
 
@@ -241,10 +263,11 @@ def count_warnings(scenario: Scenario) -> list[str]:
     if scenario.jad.end_time != "count":
         return []
     d, out = scenario.detectors, []
-    if d.flow_noise_sd_veh_h > 0.0:
+    if d.flow_noise_sd_veh_h > 0.0 and scenario.jad.count_sd_veh == 0.0:
         out.append(
             f"jad.end_time = 'count' with detectors.flow_noise_sd_veh_h = "
-            f"{d.flow_noise_sd_veh_h:g}: the counts drift as a random walk, and so does t_ep"
+            f"{d.flow_noise_sd_veh_h:g}: the counts drift as a random walk, and so does t_ep "
+            "(jad.count_sd_veh > 0 combines them with the estimate)"
         )
     if d.fault == "stuck" and d.fault_loops_m:
         out.append(

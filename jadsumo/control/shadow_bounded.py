@@ -21,6 +21,9 @@ shadow passes p_ep. This is an approximation at the sub-step's resolution (h = 0
 ≤ 7 m at free-flow speed), not the exact event algorithm of the paper's piecewise-constant
 model, and it carries the shadow's speed from one period to the next with its position.
 
+:func:`shadow_through` chooses between the two by ``jad.shadow`` (the controller's
+prediction and its offline replay).
+
 Pure Python on scalars (about 7 200 sub-steps over a 30-min horizon, a few ms). SI units.
 """
 
@@ -31,12 +34,16 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike
 
+from jadsumo.control.forecast import equilibrium_speed
 from jadsumo.control.shadow import ShadowResult
+from jadsumo.control.shadow import shadow_trajectory as walk_shadow
 from jadsumo.estimation.ctm import CTMGrid
-from jadsumo.scenario.schema import Driver, Road
+from jadsumo.numeric import FloatArray
+from jadsumo.scenario.schema import Driver, Road, Scenario
+from jadsumo.truth.drivers import driver_at
 from jadsumo.truth.profile import grade_at
 
-__all__ = ["SUBSTEPS", "bounded_shadow", "free_road_accel"]
+__all__ = ["SUBSTEPS", "bounded_shadow", "free_road_accel", "shadow_through"]
 
 SUBSTEPS = 12
 """Sub-steps of the shadow per CTM step Δt_s (h = Δt_s/12 = 0.25 s at the default 3 s)."""
@@ -127,3 +134,30 @@ def bounded_shadow(
         carried_m=None if carried is None else carried[0],
         carried_v_mps=None if carried is None else carried[1],
     )
+
+
+def shadow_through(
+    states: FloatArray,
+    theta: FloatArray,
+    scenario: Scenario,
+    grid: CTMGrid,
+    p0_m: float,
+    v0_mps: float | None,
+    t_s: float,
+    carry_s: float | None = None,
+) -> ShadowResult:
+    """The shadow from ``p0_m`` at ``t_s`` through predicted CTM ``states`` (rows every Δt_s,
+    parameters ``theta``) by the motion model of ``jad.shadow``; a bounded shadow without a
+    speed starts at its cell's. The controller's prediction, and its offline replay
+    (:func:`jadsumo.analysis.plan_sources.replay_predictions`)."""
+    jad = scenario.jad
+    if jad.shadow == "paper":
+        return walk_shadow(p0_m, t_s, states, grid, theta, jad.p_ep_m, carry_s)
+    speeds = equilibrium_speed(states, theta, grid)
+    if v0_mps is None:
+        v0_mps = float(speeds[0, min(int(p0_m // grid.cell_m), grid.n_cells - 1)])
+    driver = driver_at(scenario, t_s)
+    return bounded_shadow(
+        p0_m, v0_mps, t_s, speeds, grid, float(theta[0]), jad.p_ep_m, driver, scenario.road,
+        carry_s,
+    )  # fmt: skip

@@ -109,6 +109,10 @@ class JAD:
     # between it and p_ep before the counts say its uncontrolled self would (a moving jam
     # upstream of p_ep; jadsumo.control.count_end.count_waypoints; needs end_time = "count")
     waypoints: Literal["end", "loops"] = "end"  # the points the slow-in speed steers for
+    # the sd of a loop's count error in one period that the count end time assumes [veh]: > 0
+    # combines the counts' vehicles ahead of the AbV with the estimate's, by the inverse of
+    # their variances (jadsumo.control.count_fusion); 0: the counts alone (exact loops)
+    count_sd_veh: float = 0.0  # the loops' count error per period, as assumed [veh]
     twin: bool = True  # also run the no-JAD twin (for t_ep_true, outcome, delta_att)
     # "single": one AbV; "sequential": after an AbV has passed release_m, the trigger may
     # dispatch the next, up to max_abvs (jadsumo.control.controller)

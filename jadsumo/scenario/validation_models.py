@@ -188,6 +188,11 @@ def validate_sequence(s: Scenario) -> None:
     if j.waypoints == "loops" and j.end_time != "count":
         fail("jad.waypoints", "loops", "needs jad.end_time = 'count' (a loop's waypoint is when "
              "the counts say the AbV's uncontrolled self passes it); 'end' otherwise")  # fmt: skip
+    if not 0.0 <= j.count_sd_veh <= 1000.0:  # a NaN fails too
+        fail("jad.count_sd_veh", j.count_sd_veh, "must be in [0, 1000] veh (0: exact counts)")
+    if j.count_sd_veh > 0.0 and j.end_time != "count":
+        fail("jad.count_sd_veh", j.count_sd_veh, "needs jad.end_time = 'count' (it is the "
+             "count end time's assumed count error); 0 otherwise")  # fmt: skip
     if j.uses_twin_traffic and j.enabled and not j.twin:
         fail("jad.prediction", j.prediction, "needs jad.twin = true (it predicts from the twin)")
 

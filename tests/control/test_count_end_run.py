@@ -81,3 +81,30 @@ def test_with_the_loops_waypoints_the_abv_passes_no_loop_early(loops_run: Path) 
     assert (arrivals["early_s"].abs() < 0.5).any()  # a waypoint bound the speed
     m = json.loads((loops_run / "metrics.json").read_text())
     assert m["outcome"] == "proper" and m["abv_held_up_s"] == 0.0
+
+
+@pytest.fixture(scope="module")
+def noisy_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Loops with the noise the EKF assumes, the count end time told of it."""
+    out = tmp_path_factory.mktemp("noisy") / "run"
+    noise = ["detectors.flow_noise_sd_veh_h=150.0", "detectors.occupancy_noise_sd_pct=1.0",
+             "jad.count_sd_veh=2.5"]  # fmt: skip
+    run_scenario(load_scenario("ci-breakdown", [*COUNT, *noise]), out, progress=False)
+    return out
+
+
+def test_the_replay_is_the_controllers_own_prediction_with_the_counts_combined(
+    noisy_run: Path,
+) -> None:
+    """With ``jad.count_sd_veh`` the controller combines the counts with the estimate from the
+    AbV's own position on; the replay from the recorded estimate and AbV track is exact, and
+    it differs from the counts alone (the what-if with ``count_sd_veh = 0``)."""
+    rec = RunRecords.load(noisy_run, noisy_run / "twin")
+    got = replay_predictions(rec)
+    want = rec.predictions.sort_values("t_s")
+    assert len(want) >= 3
+    np.testing.assert_allclose(got["t_ep_s"], want["t_ep_s"], rtol=0, atol=1e-9)
+    alone = replay_predictions(re_estimated(rec, {"jad.count_sd_veh": 0.0}))
+    assert np.nanmax(np.abs(alone["t_ep_s"].to_numpy() - want["t_ep_s"].to_numpy())) > 0.1
+    m = json.loads((noisy_run / "metrics.json").read_text())
+    assert not any("random walk" in w for w in m.get("jad_warnings", []))
