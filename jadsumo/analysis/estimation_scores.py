@@ -1,5 +1,6 @@
 """The estimator scored against the truth: true cell densities and speeds
-from the trajectories (Edie), the fundamental diagram the loops show, density RMSE.
+from the trajectories (Edie), the fundamental diagram the loops show, density RMSE, and how
+often the truth lies within the estimator's own ±2 sd.
 """
 
 from __future__ import annotations
@@ -134,6 +135,7 @@ def estimation_products(
     )
     rmse, _ = density_rmse(estimates, congested_above_veh_km=np.inf)
     rmse_cong, n_cong = congested_density_rmse(estimates, CONGESTED_BELOW_MPS)
+    within, within_cong = density_coverage(estimates, CONGESTED_BELOW_MPS)
     final = params.iloc[-1] if len(params) else None
 
     def last(col: str) -> float | None:
@@ -145,6 +147,8 @@ def estimation_products(
         "density_rmse_congested_veh_km": _finite(rmse_cong),
         "congested_below_mps": CONGESTED_BELOW_MPS,
         "congested_cell_analyses": n_cong,
+        "density_within_2sd": _finite(within),
+        "density_within_2sd_congested": _finite(within_cong),
         "v_fr_final_mps": last("v_fr_mps"),
         "rho_cr_nor_final_veh_km": last("rho_cr_nor_veh_km"),
         "rho_cr_sag_final_veh_km": last("rho_cr_sag_veh_km"),
@@ -200,6 +204,25 @@ def congested_density_rmse(est: pd.DataFrame, below_mps: float) -> tuple[float, 
     cong = err.notna() & (est["true_speed_mps"] < below_mps)
     n = int(cong.sum())
     return (float(np.sqrt(np.mean(err[cong] ** 2))) if n else float("nan")), n
+
+
+COVERAGE_SDS = 2.0
+"""The band of :func:`density_coverage`: ±2 sd, which holds 95.4 % of a Gaussian error."""
+
+
+def density_coverage(est: pd.DataFrame, below_mps: float) -> tuple[float, float]:
+    """How often the true density lies within ±:data:`COVERAGE_SDS` of the estimator's own sd
+    [fraction]: over all cell analyses with an sd, and over the congested ones (true speed
+    below ``below_mps``, as :func:`congested_density_rmse`). A filter whose covariance holds
+    its errors gives about 0.954 (a consistency check, in the spirit of the NEES); well below
+    it, the sd is overconfident. NaN without an sd (the open loop)."""
+    err = (est["density_veh_km"] - est["true_density_veh_km"]).abs()
+    sd = est["density_sd_veh_km"]
+    ok = err.notna() & sd.notna() & (sd > 0.0)
+    inside = (err <= COVERAGE_SDS * sd).to_numpy()
+    cong = ok & (est["true_speed_mps"] < below_mps)
+    shares = [float(np.mean(inside[m.to_numpy()])) if m.any() else math.nan for m in (ok, cong)]
+    return shares[0], shares[1]
 
 
 def _finite(x: float) -> float | None:

@@ -61,6 +61,8 @@ SUMMARY_METRICS = (
     "abv_fuel_ml",
     "density_rmse_veh_km",
     "density_rmse_congested_veh_km",
+    "density_within_2sd",
+    "density_within_2sd_congested",
     "v_fr_final_mps",
     "rho_cr_nor_final_veh_km",
     "rho_cr_sag_final_veh_km",

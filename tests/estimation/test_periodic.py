@@ -14,6 +14,7 @@ from jadsumo.analysis.estimation_scores import (
     cell_densities,
     cell_speeds,
     congested_density_rmse,
+    density_coverage,
     density_rmse,
 )
 from jadsumo.cli.commands import main
@@ -67,6 +68,7 @@ def test_run_writes_the_estimation_contract(run: Path) -> None:
     assert m["density_rmse_congested_veh_km"] is None
     assert (est.true_density_veh_km > 25.0).mean() > 0.05
     assert m["covariance_min_eigenvalue"] > 0 and m["covariance_max_asymmetry"] < 1e-12
+    assert 0.0 < m["density_within_2sd"] <= 1.0 and m["density_within_2sd_congested"] is None
     # free flow at 1800 veh/h: true density ≈ 1800/27/3.6 = 18.5 veh/km once the road has filled
     late = est[(est.t_s >= 600) & (est.x_to_m <= 8000)]
     assert abs(late.true_density_veh_km.mean() - 18.5) < 1.5
@@ -170,3 +172,30 @@ def test_congested_label_comes_from_speed_not_density() -> None:
     assert overall == pytest.approx(np.sqrt(np.mean(error**2)))
     # the density label mixes three free cells in: sqrt((3·4 + 2·100)/5)
     assert by_density == pytest.approx(np.sqrt((3 * 4.0 + 2 * 100.0) / 5))
+
+
+def test_density_coverage_counts_the_truth_inside_the_estimators_own_2_sd() -> None:
+    """Closed form on six cell analyses, and a seeded Gaussian check: an estimator whose sd is
+    its error's has the truth within ±2 sd 95.4 % of the time; one that claims half of it,
+    68.3 % (within ±1 true sd)."""
+    est = pd.DataFrame(
+        {
+            "density_veh_km": [21.0, 25.0, 30.0, 90.0, 100.0, 50.0],
+            "true_density_veh_km": [20.0, 20.0, 20.0, 100.0, 100.0, 50.0],
+            "density_sd_veh_km": [1.0, 2.0, 10.0, 4.0, 0.0, np.nan],
+            "true_speed_mps": [27.0, 27.0, 27.0, 3.0, 3.0, 3.0],
+        }
+    )
+    overall, congested = density_coverage(est, CONGESTED_BELOW_MPS)
+    # with an sd: rows 0-3; inside: |1| <= 2, |5| > 4, |10| <= 20, |10| > 8
+    assert overall == pytest.approx(2 / 4) and congested == pytest.approx(0 / 1)
+    rng = np.random.default_rng(7)
+    true = rng.uniform(10.0, 120.0, 200_000)
+    err = rng.normal(0.0, 3.0, true.size)
+    for claimed, want in ((3.0, 0.9545), (1.5, 0.6827)):
+        g = pd.DataFrame({"density_veh_km": true + err, "true_density_veh_km": true,
+                          "density_sd_veh_km": claimed, "true_speed_mps": 5.0})  # fmt: skip
+        got, cong = density_coverage(g, CONGESTED_BELOW_MPS)
+        assert got == cong == pytest.approx(want, abs=0.004)
+    nan = est.assign(density_sd_veh_km=np.nan)  # the open loop
+    assert all(np.isnan(x) for x in density_coverage(nan, CONGESTED_BELOW_MPS))
