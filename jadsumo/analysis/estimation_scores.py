@@ -148,6 +148,7 @@ def estimation_products(
         "congested_below_mps": CONGESTED_BELOW_MPS,
         "congested_cell_analyses": n_cong,
         "density_within_2sd": _finite(within),
+        "innovation_nis": _mean_nis(est),
         "density_within_2sd_congested": _finite(within_cong),
         "v_fr_final_mps": last("v_fr_mps"),
         "rho_cr_nor_final_veh_km": last("rho_cr_nor_veh_km"),
@@ -223,6 +224,15 @@ def density_coverage(est: pd.DataFrame, below_mps: float) -> tuple[float, float]
     cong = ok & (est["true_speed_mps"] < below_mps)
     shares = [float(np.mean(inside[m.to_numpy()])) if m.any() else math.nan for m in (ok, cong)]
     return shares[0], shares[1]
+
+
+def _mean_nis(est: PeriodicEstimation) -> float | None:
+    """The mean normalised innovation squared per measurement over the run's analyses, if the
+    estimator keeps it (the EKF: ``nis_per_measurement``); 1 for a filter whose predicted
+    innovation covariance holds its innovations, above 1 an overconfident one. Unlike
+    :func:`density_coverage` it needs no truth: it can be read on real loop data."""
+    nis = getattr(est.estimator, "nis_per_measurement", None)
+    return _finite(float(np.mean(nis))) if nis else None
 
 
 def _finite(x: float) -> float | None:

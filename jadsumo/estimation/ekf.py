@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy.linalg import solve_triangular
 from scipy.linalg.blas import dtrsm
 from scipy.linalg.lapack import dpotrf
 
@@ -112,6 +113,9 @@ class EKFEstimator(CTMEstimatorBase):
         self._acc_y = np.zeros(2 * m)
         self._n_acc = 0
         self.last_innovation: FloatArray = np.zeros(0)
+        # each analysis's normalised innovation squared over its measurements, ν^T S^-1 ν / m
+        # (1 on average for a filter whose covariances hold its errors; truth-free)
+        self.nis_per_measurement: list[float] = []
         """y − ŷ of the used measurements at the last analysis."""
 
     def forecast(self, inflow_vps: float) -> None:
@@ -209,6 +213,8 @@ class EKFEstimator(CTMEstimatorBase):
             raise np.linalg.LinAlgError(f"innovation covariance not positive definite ({info})")
         k = dtrsm(1.0, chol, dtrsm(1.0, chol, c, side=1, lower=1, trans_a=1), side=1, lower=1)
         innovation = ya[use] - hx[use]
+        white = solve_triangular(chol, innovation, lower=True, check_finite=False)  # L^-1 ν
+        self.nis_per_measurement.append(float(white @ white) / innovation.size)
         x = self._x + k @ innovation
         a = k @ (0.5 * (k @ s) - c).T
         p = self._p + a

@@ -11,7 +11,8 @@ re-estimates its ``detectors.parquet`` through the same path as ``jadsumo estima
 * ``density_rmse_veh_km`` and ``density_rmse_congested_veh_km``: against the Edie densities of
   the truth's trajectories (:func:`jadsumo.analysis.estimation_scores.estimation_products`);
   ``density_within_2sd_congested``: how often the congested cells' true density lies within
-  the estimator's own ±2 sd (0.954 for a consistent filter);
+  the estimator's own ±2 sd (0.954 for a consistent filter); ``innovation_nis``: the mean
+  normalised innovation squared per measurement (1 for a consistent filter; the EKF only);
 * ``v_fr_error_mps``, ``rho_cr_nor_error_veh_km``, ``rho_cr_sag_error_veh_km``: the final θ
   minus the fundamental diagram the loops show (``fd_true``, the runs' reference; ρ_cr,sag is
   NaN when the sag never broke down);
@@ -73,6 +74,7 @@ SCORES = {
     "density_rmse_veh_km": "density RMSE [veh/km]",
     "density_rmse_congested_veh_km": "congested RMSE [veh/km]",
     "density_within_2sd_congested": "congested within ±2 sd",
+    "innovation_nis": "NIS per measurement",
     "v_fr_error_mps": "v_fr error [m/s]",
     "rho_cr_nor_error_veh_km": "ρ_cr,nor error [veh/km]",
     "rho_cr_sag_error_veh_km": "ρ_cr,sag error [veh/km]",
@@ -117,6 +119,7 @@ def _score(run_dir: Path, method: str, initial: str, overrides: Sequence[str]) -
         "density_rmse_veh_km": metrics["density_rmse_veh_km"],
         "density_rmse_congested_veh_km": metrics["density_rmse_congested_veh_km"],
         "density_within_2sd_congested": metrics["density_within_2sd_congested"],
+        "innovation_nis": metrics["innovation_nis"],
     }
     for name, final in (("v_fr", "v_fr_final_mps"), ("rho_cr_nor", "rho_cr_nor_final_veh_km"),
                         ("rho_cr_sag", "rho_cr_sag_final_veh_km")):  # fmt: skip

@@ -63,6 +63,7 @@ SUMMARY_METRICS = (
     "density_rmse_congested_veh_km",
     "density_within_2sd",
     "density_within_2sd_congested",
+    "innovation_nis",
     "v_fr_final_mps",
     "rho_cr_nor_final_veh_km",
     "rho_cr_sag_final_veh_km",

@@ -396,9 +396,13 @@ def test_ekf_equals_filterpy_extended_kalman_filter_on_a_nonlinear_case() -> Non
             R=np.diag(r_diag[use]),
         )
         assert np.all((ref.x[:n] > 0) & (ref.x[:n] < RHO_JAM))  # no clamping involved
+        # the normalised innovation squared: filterpy's residual y and its S
+        nis = float(ref.y @ np.linalg.solve(ref.S, ref.y)) / ref.y.size
+        assert ours.nis_per_measurement[-1] == pytest.approx(nis, rel=1e-8)
     np.testing.assert_allclose(ours.state, ref.x, rtol=1e-9)
     _assert_cov_close(ours.covariance, ref.P, 1e-9)
     assert abs(ours.theta[0] - theta0[0]) > 0.05  # the parameters did move
+    assert len(ours.nis_per_measurement) == 6
 
 
 class _PeriodMeanFilterpyEKF(ExtendedKalmanFilter):

@@ -69,6 +69,7 @@ def test_run_writes_the_estimation_contract(run: Path) -> None:
     assert (est.true_density_veh_km > 25.0).mean() > 0.05
     assert m["covariance_min_eigenvalue"] > 0 and m["covariance_max_asymmetry"] < 1e-12
     assert 0.0 < m["density_within_2sd"] <= 1.0 and m["density_within_2sd_congested"] is None
+    assert m["innovation_nis"] > 0.0  # the EKF keeps it; its expectation is 1 if consistent
     # free flow at 1800 veh/h: true density ≈ 1800/27/3.6 = 18.5 veh/km once the road has filled
     late = est[(est.t_s >= 600) & (est.x_to_m <= 8000)]
     assert abs(late.true_density_veh_km.mean() - 18.5) < 1.5
