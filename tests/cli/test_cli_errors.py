@@ -163,7 +163,7 @@ BAD = [
     ),
     (
         ["sweep", "grid_typo.toml"],
-        "case 'enable-true': jad.enable: unknown field; allowed in [jad]: enabled, controller, abv, dispatch, abv_depart_s, trigger_delay_s, trigger_confirm, p_jst_m, p_jen_m, p_ep_m, a_si_min_mps2, a_si_max_mps2, v_si_min_mps, control_step_s, horizon_s, shadow, end_time, waypoints, twin, mode, max_abvs, release_m, prediction; did you mean 'jad.enabled'?",
+        "case 'enable-true': jad.enable: unknown field; allowed in [jad]: enabled, controller, abv, dispatch, abv_depart_s, trigger_delay_s, trigger_confirm, p_jst_m, p_jen_m, p_ep_m, a_si_min_mps2, a_si_max_mps2, v_si_min_mps, control_step_s, horizon_s, shadow, end_time, waypoints, count_sd_veh, twin, mode, max_abvs, release_m, prediction; did you mean 'jad.enabled'?",
     ),
     (["sweep", "grid_empty_list.toml"], "grid.seed = []: must be a non-empty list of values"),
     (["sweep", "grid_bad_value.toml"], "case 'v_des_mps-500.0': driver.v_des_mps = 500.0"),
