@@ -113,10 +113,10 @@ class EKFEstimator(CTMEstimatorBase):
         self._acc_y = np.zeros(2 * m)
         self._n_acc = 0
         self.last_innovation: FloatArray = np.zeros(0)
-        # each analysis's normalised innovation squared over its measurements, ν^T S^-1 ν / m
-        # (1 on average for a filter whose covariances hold its errors; truth-free)
-        self.nis_per_measurement: list[float] = []
         """y − ŷ of the used measurements at the last analysis."""
+        self.nis_per_measurement: list[float] = []
+        """Each analysis's normalised innovation squared over its measurements, ν^T S^-1 ν / m
+        (1 on average for a filter whose covariances hold its errors; truth-free)."""
 
     def forecast(self, inflow_vps: float) -> None:
         """One Δt_s forecast (eqs. 8-9); a non-finite inflow repeats the last one."""
